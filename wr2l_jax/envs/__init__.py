@@ -1,0 +1,27 @@
+"""Tasks whose dynamics are an explicit, traced model argument. ``make(name)`` builds one."""
+
+from __future__ import annotations
+
+from wr2l_jax.envs.base import EnvState, Task
+from wr2l_jax.envs.params import ParamEntry, Parameterization, ParamSpec
+
+__all__ = ["EnvState", "Task", "ParamEntry", "ParamSpec", "Parameterization", "make", "TASK_NAMES"]
+
+TASK_NAMES = ("cartpole", "cartpole_discrete", "inverted_pendulum", "hopper", "walker2d", "halfcheetah")
+
+
+def make(name: str, **kwargs) -> Task:
+    """The task called ``name`` (one of :data:`TASK_NAMES`); MJX tasks take ``profile="gym"|"fast"``."""
+    if name == "cartpole":
+        from wr2l_jax.envs.cartpole import CartPole
+
+        return CartPole(discrete=False, **kwargs)
+    if name == "cartpole_discrete":
+        from wr2l_jax.envs.cartpole import CartPole
+
+        return CartPole(discrete=True, **kwargs)
+    if name in TASK_NAMES:
+        from wr2l_jax.envs.mjx_tasks import make_mjx_task
+
+        return make_mjx_task(name, **kwargs)
+    raise ValueError(f"unknown task {name!r}; allowed: {', '.join(TASK_NAMES)}")

@@ -1,0 +1,191 @@
+"""Dynamics parameters φ addressable by name: units, reference values, physical bounds, named sets.
+
+A task's :class:`ParamSpec` lists every parameter the adversary may move. :meth:`ParamSpec.select` picks an ordered
+subset (a named set such as ``"1d"``/``"2d"``/``"high"`` or explicit names) and returns a :class:`Parameterization`,
+whose :meth:`~Parameterization.apply` maps a vector ``phi`` of that subset onto the task's base model. ``apply`` is
+pure and vmappable over ``phi``; parameters outside the subset keep their base-model values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamEntry:
+    """One physical parameter.
+
+    Attributes:
+      name: dotted address, ``"<element>.<quantity>"``, e.g. ``"torso.density"``, ``"thigh_joint.damping"``.
+      quantity: what is changed: ``density``, ``mass``, ``damping``, ``armature``, ``friction`` or ``length``.
+      element: the body, joint or geom the quantity belongs to (``"ground"`` for the ground contact).
+      unit: SI unit of the value.
+      reference: the value in the task's base model.
+      low, high: physical bounds (inclusive); values outside are rejected.
+    """
+
+    name: str
+    quantity: str
+    element: str
+    unit: str
+    reference: float
+    low: float
+    high: float
+
+    def as_row(self) -> dict[str, Any]:
+        return {"name": self.name, "unit": self.unit, "reference": self.reference, "low": self.low, "high": self.high}
+
+
+# apply_fn(model, values) -> model, where values maps entry names to traced scalars (only the selected entries).
+ApplyFn = Callable[[Any, Mapping[str, jax.Array]], Any]
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """All parameters of one task, its named sets, and the function that writes values into a model."""
+
+    task: str
+    entries: tuple[ParamEntry, ...]
+    sets: Mapping[str, tuple[str, ...]]
+    apply_fn: ApplyFn = dataclasses.field(repr=False, compare=False)
+
+    def __post_init__(self):
+        names = [e.name for e in self.entries]
+        if len(set(names)) != len(names):
+            raise ValueError(f"duplicate parameter names in the spec of {self.task!r}: {names}")
+        for set_name, members in self.sets.items():
+            unknown = [m for m in members if m not in names]
+            if unknown:
+                raise ValueError(f"set {set_name!r} of {self.task!r} names unknown parameters {unknown}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(e.name for e in self.entries)
+
+    def entry(self, name: str) -> ParamEntry:
+        for e in self.entries:
+            if e.name == name:
+                return e
+        raise ValueError(f"unknown parameter {name!r} for task {self.task!r}; allowed: {', '.join(self.names)}")
+
+    def resolve(self, names: str | Sequence[str]) -> tuple[str, ...]:
+        """Names of a named set (``"all"`` is every parameter), or an explicit list checked against the spec."""
+        if isinstance(names, str):
+            if names == "all":
+                return self.names
+            if names in self.sets:
+                return tuple(self.sets[names])
+            raise ValueError(
+                f"unknown parameter set {names!r} for task {self.task!r}; allowed: {', '.join([*self.sets, 'all'])}"
+            )
+        names = tuple(names)
+        if not names:
+            raise ValueError(f"an explicit parameter list for {self.task!r} must name at least one parameter")
+        for n in names:
+            self.entry(n)
+        if len(set(names)) != len(names):
+            raise ValueError(f"parameter list names a parameter twice: {list(names)}")
+        return names
+
+    def select(self, names: str | Sequence[str]) -> Parameterization:
+        resolved = self.resolve(names)
+        entries = tuple(self.entry(n) for n in resolved)
+        _check_no_conflicts(self.task, entries)
+        return Parameterization(spec=self, entries=entries)
+
+    def sets_of(self, name: str) -> list[str]:
+        """The named sets a parameter belongs to."""
+        return [s for s, members in self.sets.items() if name in members]
+
+
+def _check_no_conflicts(task: str, entries: Sequence[ParamEntry]) -> None:
+    """Density and mass of one body both scale the same mass: allowing both would make φ ambiguous."""
+    by_body: dict[str, list[str]] = {}
+    for e in entries:
+        if e.quantity in ("density", "mass"):
+            by_body.setdefault(e.element, []).append(e.name)
+    clashes = {b: ns for b, ns in by_body.items() if len(ns) > 1}
+    if clashes:
+        raise ValueError(f"parameters {clashes} of {task!r} set the same mass twice; choose density or mass per body")
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameterization:
+    """An ordered subset of a task's parameters: the coordinates of φ.
+
+    ``phi`` is a float vector ``[d]`` in the order of :attr:`names`, in physical units.
+    """
+
+    spec: ParamSpec
+    entries: tuple[ParamEntry, ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(e.name for e in self.entries)
+
+    @property
+    def size(self) -> int:
+        return len(self.entries)
+
+    @property
+    def reference(self) -> np.ndarray:
+        """``[d]`` base-model values."""
+        return np.array([e.reference for e in self.entries], dtype=np.float64)
+
+    @property
+    def low(self) -> np.ndarray:
+        return np.array([e.low for e in self.entries], dtype=np.float64)
+
+    @property
+    def high(self) -> np.ndarray:
+        return np.array([e.high for e in self.entries], dtype=np.float64)
+
+    def vector(self, values: Mapping[str, float] | None = None) -> np.ndarray:
+        """``[d]`` φ with the named values set and every other coordinate at its reference; validated."""
+        values = dict(values or {})
+        unknown = [k for k in values if k not in self.names]
+        if unknown:
+            raise ValueError(f"parameters {unknown} are not in this parameterisation; allowed: {', '.join(self.names)}")
+        phi = np.array([values.get(e.name, e.reference) for e in self.entries], dtype=np.float64)
+        self.validate(phi)
+        return phi
+
+    def to_dict(self, phi: Any) -> dict[str, float]:
+        phi = np.asarray(phi, dtype=np.float64).reshape(-1)
+        return {n: float(v) for n, v in zip(self.names, phi, strict=True)}
+
+    def validate(self, phi: Any) -> np.ndarray:
+        """Check a concrete ``[d]`` or ``[n, d]`` φ: length, finiteness, physical bounds. Returns it as float64."""
+        arr = np.asarray(phi, dtype=np.float64)
+        if arr.ndim == 0 or arr.shape[-1] != self.size:
+            raise ValueError(
+                f"phi has shape {arr.shape}; expected last axis {self.size} for parameters {list(self.names)}"
+            )
+        rows = arr.reshape(-1, self.size)
+        for row in rows:
+            for e, v in zip(self.entries, row, strict=True):
+                if not np.isfinite(v):
+                    raise ValueError(f"{e.name} = {v} is not finite; allowed: [{e.low:g}, {e.high:g}] {e.unit}")
+                if v < e.low or v > e.high:
+                    raise ValueError(
+                        f"{e.name} = {v:g} {e.unit} is outside its physical bounds [{e.low:g}, {e.high:g}]"
+                    )
+        return arr
+
+    def apply(self, model: Any, phi: jax.Array) -> Any:
+        """The base ``model`` with φ written in. Pure and vmappable over ``phi`` (``[d]``).
+
+        Concrete inputs are validated (a clear ``ValueError`` for bad length, non-finite or out-of-bounds values);
+        traced inputs are not, so validate φ where it enters the program (configs, CLIs).
+        """
+        if not isinstance(phi, jax.core.Tracer):
+            self.validate(phi)
+        phi = jnp.asarray(phi)
+        values = {e.name: phi[i] for i, e in enumerate(self.entries)}
+        return self.spec.apply_fn(model, values)
