@@ -1,0 +1,126 @@
+"""Zero-order (function-value only) estimates of gradients and Hessians, Propositions 1 and 2 of the paper.
+
+Both estimate derivatives of the Gaussian-smoothed function ``f_σ(x) = E_{u~N(0,I)} f(x + σu)``; for smooth ``f`` and
+small σ these approach the derivatives of ``f``. ``f: [d] -> []`` is called as a plain ``f(x)`` and ``vmap``-ped over
+the samples, so all perturbations are one batched call; common random numbers (the same episode keys for every
+perturbation) are the caller's to arrange by closing ``f`` over one key.
+
+Use them on normalised parameters (:mod:`wr2l_jax.coords`, x = relative change from the reference), so a single σ is
+a sensible perturbation size in every dimension.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+ScalarFn = Callable[[jax.Array], jax.Array]
+
+
+class ValueAndGradient(NamedTuple):
+    """``value``: ``[]`` estimate of ``f_σ(x)`` (mean over the perturbed evaluations); ``grad``: ``[d]``."""
+
+    value: jax.Array
+    grad: jax.Array
+
+
+class PositiveDefinite(NamedTuple):
+    """A symmetric positive-definite matrix ``[d, d]``, its inverse ``[d, d]`` and how many eigenvalues were floored."""
+
+    matrix: jax.Array
+    inverse: jax.Array
+    num_floored: jax.Array
+
+
+def check_sample_config(*, sigma, num_samples: int, antithetic: bool) -> None:
+    """Raise ``ValueError`` for a σ that is not positive or a sample count that is unusable."""
+    if not isinstance(sigma, jax.core.Tracer) and not float(sigma) > 0.0:
+        raise ValueError(f"sigma must be > 0, got {sigma}")
+    if int(num_samples) < 1 or (antithetic and int(num_samples) % 2):
+        raise ValueError(
+            f"num_samples must be positive{' and even (antithetic pairs)' if antithetic else ''}, got {num_samples}"
+        )
+
+
+def _directions(key: jax.Array, num_samples: int, d: int, antithetic: bool, dtype) -> jax.Array:
+    """``[num_samples, d]`` standard normal directions; antithetic rows come as ``(u, −u)`` halves."""
+    if antithetic:
+        half = jax.random.normal(key, (num_samples // 2, d), dtype)
+        return jnp.concatenate([half, -half])
+    return jax.random.normal(key, (num_samples, d), dtype)
+
+
+def _perturbed_values(f: ScalarFn, x: jax.Array, u: jax.Array, sigma) -> tuple[jax.Array, jax.Array]:
+    """``f`` at ``x + σu`` ``[n]`` and at ``x`` ``[]``, all in one vmapped call."""
+    points = jnp.concatenate([x + sigma * u, x[None]])
+    values = jax.vmap(f)(points)
+    return values[:-1], values[-1]
+
+
+def smoothed_value_and_gradient(
+    f: ScalarFn, x: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True
+) -> ValueAndGradient:
+    """Proposition 1: ``∇f_σ(x) = (1/σ) E_u[u (f(x + σu) − b)]``, with ``x`` ``[d]`` normalised parameters.
+
+    The baseline ``b = f(x)`` leaves the estimate unbiased (``E[u] = 0`` and ``b`` does not depend on ``u``) while
+    removing the ``f(x)·u/σ`` term that dominates the variance of the plain (``antithetic=False``) estimator. With
+    ``antithetic`` (the default) the ``num_samples`` evaluations form ``num_samples/2`` pairs ``x ± σu``; within a
+    pair the baseline cancels and so does every even-order term of ``f``, so the estimate is unbiased for the true
+    gradient of a quadratic and its variance does not grow with the curvature. ``num_samples + 1`` evaluations.
+    """
+    check_sample_config(sigma=sigma, num_samples=num_samples, antithetic=antithetic)
+    u = _directions(key, num_samples, x.shape[0], antithetic, x.dtype)
+    values, at_x = _perturbed_values(f, x, u, sigma)
+    grad = jnp.mean(u * (values - at_x)[:, None], axis=0) / sigma
+    return ValueAndGradient(value=jnp.mean(values), grad=grad)
+
+
+def smoothed_gradient(
+    f: ScalarFn, phi: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True
+) -> jax.Array:
+    """``[d]`` Proposition 1 gradient estimate at normalised ``phi`` ``[d]``; see :func:`smoothed_value_and_gradient`."""
+    return smoothed_value_and_gradient(f, phi, key, sigma=sigma, num_samples=num_samples, antithetic=antithetic).grad
+
+
+def smoothed_hessian(
+    f: ScalarFn, phi0: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True
+) -> jax.Array:
+    """``[d, d]`` Proposition 2: ``∇²f_σ(x0) = (1/σ²) E_u[(f(x0 + σu) − b)(u uᵀ − I)]`` at normalised ``phi0`` ``[d]``.
+
+    ``antithetic=False`` is the paper's estimator as written (``b = 0``), ``num_samples`` evaluations. The default
+    is its variance-reduced form: antithetic pairs ``x0 ± σu`` (the odd-order terms of ``f``, the gradient among
+    them, cancel within a pair) and the baseline ``b = f(x0)`` (unbiased since ``E[u uᵀ − I] = 0``), ``num_samples
+    + 1`` evaluations. Both are unbiased for the smoothed Hessian and exact in expectation for quadratics. The result
+    is symmetric but, being an estimate, may be indefinite: see :func:`make_positive_definite`.
+    """
+    check_sample_config(sigma=sigma, num_samples=num_samples, antithetic=antithetic)
+    d = phi0.shape[0]
+    u = _directions(key, num_samples, d, antithetic, phi0.dtype)
+    values, at_x = _perturbed_values(f, phi0, u, sigma)
+    weights = values - at_x if antithetic else values
+    outer = jnp.einsum("n,ni,nj->ij", weights, u, u) / num_samples
+    hessian = (outer - jnp.mean(weights) * jnp.eye(d, dtype=phi0.dtype)) / sigma**2
+    # Mirror the upper triangle: averaging H and Hᵀ is not bit-symmetric once XLA fuses and reorders the sums.
+    return jnp.triu(hessian) + jnp.triu(hessian, 1).T
+
+
+def make_positive_definite(hessian: jax.Array, *, relative_floor=1e-3, absolute_floor=1e-8) -> PositiveDefinite:
+    """Floor the eigenvalues of a symmetric ``[d, d]`` estimate so it can be inverted.
+
+    Every eigenvalue below ``max(relative_floor · λ_max, absolute_floor)`` is raised to that floor, keeping the
+    eigenvectors. The Wasserstein term is minimal at φ0, so its true Hessian is positive semi-definite and negative
+    or tiny eigenvalues are estimation noise; the floor turns them into "weakly constrained" directions while
+    bounding the condition number by ``1 / relative_floor`` (the ellipsoid's longest axis is at most
+    ``relative_floor^{-1/2}`` times its shortest). The absolute floor keeps an all-zero estimate invertible.
+    """
+    eigenvalues, vectors = jnp.linalg.eigh(0.5 * (hessian + hessian.T))
+    floor = jnp.maximum(relative_floor * jnp.max(eigenvalues), absolute_floor)
+    floored = jnp.maximum(eigenvalues, floor)
+    return PositiveDefinite(
+        matrix=(vectors * floored) @ vectors.T,
+        inverse=(vectors / floored) @ vectors.T,
+        num_floored=jnp.sum(eigenvalues < floor),
+    )
