@@ -1,0 +1,288 @@
+"""Gymnasium's v5 MuJoCo tasks on MJX: ``hopper``, ``walker2d``, ``halfcheetah``, ``inverted_pendulum``.
+
+Each task loads the XML shipped in the gymnasium package and reproduces the v5 environment: frame skip,
+observation, reward terms, healthy/termination rules, reset noise and the 1,000-step limit (Gymnasium's
+``TimeLimit``). The model is an argument of every function, so φ perturbations are data.
+
+Solver profiles (:data:`PROFILES`) choose the constraint solver's iteration counts; ``gym`` keeps the XML's own
+settings. The measured speed and fidelity of each are in ``docs/benchmarks.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import os
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import mujoco
+from mujoco import mjx
+
+from wr2l_jax.envs.base import EnvState, Task
+from wr2l_jax.envs.mjx_params import TaskParams, build_spec
+
+ASSETS = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets")
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverProfile:
+    """Constraint-solver iteration caps; ``None`` keeps the XML's value."""
+
+    name: str
+    iterations: int | None = None
+    ls_iterations: int | None = None
+    description: str = ""
+
+
+PROFILES = {
+    "gym": SolverProfile("gym", description="the XML's own settings (Newton, 100 iterations, 50 line-search)"),
+    "fast": SolverProfile("fast", iterations=4, ls_iterations=8, description="Newton, 4 iterations, 8 line-search"),
+    "fastest": SolverProfile("fastest", iterations=1, ls_iterations=4,
+                             description="Newton, 1 iteration, 4 line-search"),
+}
+DEFAULT_PROFILE = "fast"
+
+
+def load_mj_model(xml: str, profile: str) -> mujoco.MjModel:
+    """The CPU model of a task's XML with a solver profile applied."""
+    if profile not in PROFILES:
+        raise ValueError(f"unknown solver profile {profile!r}; allowed: {', '.join(PROFILES)}")
+    m = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))
+    p = PROFILES[profile]
+    if p.iterations is not None:
+        m.opt.iterations = p.iterations
+    if p.ls_iterations is not None:
+        m.opt.ls_iterations = p.ls_iterations
+    return m
+
+
+@dataclasses.dataclass(frozen=True)
+class GymSpec:
+    """The v5 constants of one task (Gymnasium's defaults)."""
+
+    xml: str
+    frame_skip: int
+    reset_noise: float
+    params: TaskParams
+    qvel_noise_normal: bool = False  # HalfCheetah draws qvel noise from a normal, the others from a uniform
+
+
+class MjxTask(Task):
+    """A Gymnasium v5 MuJoCo task on MJX. Subclasses define observation, reward and termination."""
+
+    spec: GymSpec
+    max_steps = 1000
+
+    def __init__(self, profile: str = DEFAULT_PROFILE):
+        self.profile = profile
+        self.mj_model = load_mj_model(self.spec.xml, profile)
+        self.param_spec = build_spec(self.name, self.mj_model, self.spec.params)
+        self.action_size = self.mj_model.nu
+        self.action_low = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 0])
+        self.action_high = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 1])
+        self.dt = self.mj_model.opt.timestep * self.spec.frame_skip
+
+    @functools.cached_property
+    def base_model(self) -> mjx.Model:
+        return mjx.put_model(self.mj_model)
+
+    def reset(self, model: mjx.Model, key: jax.Array) -> EnvState:
+        kq, kv = jax.random.split(key)
+        noise = self.spec.reset_noise
+        dtype = model.qpos0.dtype
+        qpos = model.qpos0 + jax.random.uniform(kq, (model.nq,), dtype, -noise, noise)
+        if self.spec.qvel_noise_normal:
+            qvel = noise * jax.random.normal(kv, (model.nv,), dtype)
+        else:
+            qvel = jax.random.uniform(kv, (model.nv,), dtype, -noise, noise)
+        return self.reset_to(model, qpos, qvel)
+
+    def reset_to(self, model: mjx.Model, qpos: jax.Array, qvel: jax.Array) -> EnvState:
+        """Start an episode from a given ``[nq]`` ``qpos`` and ``[nv]`` ``qvel`` (Gymnasium's ``set_state``)."""
+        data = mjx.make_data(model).replace(qpos=qpos, qvel=qvel)
+        data = mjx.forward(model, data)
+        zero = jnp.zeros((), qpos.dtype)
+        return EnvState(physics=data, obs=self.observe(data), reward=zero, terminated=zero, truncated=zero,
+                        steps=jnp.zeros((), jnp.int32), metrics=self.zero_metrics(zero))
+
+    def step(self, model: mjx.Model, state: EnvState, action: jax.Array) -> EnvState:
+        before = state.physics
+        after = self.simulate(model, before, action)
+        reward, terminated, metrics = self.reward_and_termination(before, after, action)
+        steps = state.steps + 1
+        terminated = terminated.astype(reward.dtype)
+        truncated = ((steps >= self.max_steps) & (terminated == 0)).astype(reward.dtype)
+        return EnvState(physics=after, obs=self.observe(after), reward=reward, terminated=terminated,
+                        truncated=truncated, steps=steps, metrics=metrics)
+
+    def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> mjx.Data:
+        """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``)."""
+        data = data.replace(ctrl=action.astype(data.ctrl.dtype))
+        return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: mjx.step(model, d), data)
+
+    def state_vector(self, state: EnvState) -> jax.Array:
+        return jnp.concatenate([state.physics.qpos, state.physics.qvel])
+
+    def observe(self, data: mjx.Data) -> jax.Array:
+        raise NotImplementedError
+
+    def reward_and_termination(self, before: mjx.Data, after: mjx.Data, action: jax.Array):
+        raise NotImplementedError
+
+    def zero_metrics(self, zero: jax.Array) -> dict:
+        return {}
+
+
+class _Locomotion(MjxTask):
+    """Forward-running tasks: reward = forward velocity (+ healthy bonus) − control cost; x is not observed."""
+
+    ctrl_cost_weight = 1e-3
+    healthy_reward = 1.0
+    clip_qvel = True
+
+    def observe(self, data):
+        qvel = jnp.clip(data.qvel, -10.0, 10.0) if self.clip_qvel else data.qvel
+        return jnp.concatenate([data.qpos[1:], qvel])
+
+    def is_healthy(self, data) -> jax.Array:
+        raise NotImplementedError
+
+    def reward_and_termination(self, before, after, action):
+        x_velocity = (after.qpos[0] - before.qpos[0]) / self.dt
+        ctrl_cost = self.ctrl_cost_weight * jnp.sum(jnp.square(action))
+        healthy = self.is_healthy(after)
+        survive = self.healthy_reward * healthy.astype(x_velocity.dtype)
+        reward = x_velocity + survive - ctrl_cost
+        metrics = {"x_position": after.qpos[0], "x_velocity": x_velocity, "reward_forward": x_velocity,
+                   "reward_ctrl": -ctrl_cost, "reward_survive": survive}
+        return reward, ~healthy, metrics
+
+    def zero_metrics(self, zero):
+        return {k: zero for k in ("x_position", "x_velocity", "reward_forward", "reward_ctrl", "reward_survive")}
+
+
+def _between(x, lo, hi):
+    return (lo < x) & (x < hi)
+
+
+class Hopper(_Locomotion):
+    name = "hopper"
+    obs_size = 11
+    spec = GymSpec(
+        xml="hopper.xml", frame_skip=4, reset_noise=5e-3,
+        params=TaskParams(
+            bodies=("torso", "thigh", "leg", "foot"),
+            joints=("thigh_joint", "leg_joint", "foot_joint"),
+            ground_geom="floor", foot_geoms=("foot_geom",),
+            sets={
+                "1d": ("torso.density",),
+                "2d": ("torso.density", "ground.friction"),
+                "high": ("torso.density", "thigh.density", "leg.density", "foot.density",
+                         "thigh_joint.armature", "leg_joint.armature", "foot_joint.armature",
+                         "thigh_joint.damping", "leg_joint.damping", "foot_joint.damping", "ground.friction"),
+            },
+        ),
+    )
+
+    def is_healthy(self, data):
+        z, angle = data.qpos[1], data.qpos[2]
+        state = jnp.concatenate([data.qpos[2:], data.qvel])
+        return jnp.all(_between(state, -100.0, 100.0)) & (z > 0.7) & _between(angle, -0.2, 0.2)
+
+
+_WALKER_BODIES = ("torso", "thigh", "leg", "foot", "thigh_left", "leg_left", "foot_left")
+_WALKER_JOINTS = ("thigh_joint", "leg_joint", "foot_joint", "thigh_left_joint", "leg_left_joint", "foot_left_joint")
+
+
+class Walker2d(_Locomotion):
+    name = "walker2d"
+    obs_size = 17
+    spec = GymSpec(
+        xml="walker2d_v5.xml", frame_skip=4, reset_noise=5e-3,
+        params=TaskParams(
+            bodies=_WALKER_BODIES, joints=_WALKER_JOINTS, ground_geom="floor",
+            foot_geoms=("foot_geom", "foot_left_geom"),
+            sets={
+                "1d": ("torso.density",),
+                "2d": ("torso.density", "ground.friction"),
+                "high": (*(f"{b}.density" for b in _WALKER_BODIES), *(f"{j}.armature" for j in _WALKER_JOINTS),
+                         *(f"{j}.damping" for j in _WALKER_JOINTS), "ground.friction"),
+            },
+        ),
+    )
+
+    def is_healthy(self, data):
+        return _between(data.qpos[1], 0.8, 2.0) & _between(data.qpos[2], -1.0, 1.0)
+
+
+_CHEETAH_BODIES = ("torso", "bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")
+_CHEETAH_JOINTS = ("bthigh", "bshin", "bfoot", "fthigh", "fshin", "ffoot")
+
+
+class HalfCheetah(_Locomotion):
+    """No termination; the torso body carries two geoms, so its head has a density of its own (8 densities)."""
+
+    name = "halfcheetah"
+    obs_size = 17
+    ctrl_cost_weight = 0.1
+    healthy_reward = 0.0
+    clip_qvel = False
+    spec = GymSpec(
+        xml="half_cheetah.xml", frame_skip=5, reset_noise=0.1, qvel_noise_normal=True,
+        params=TaskParams(
+            bodies=_CHEETAH_BODIES, joints=_CHEETAH_JOINTS, ground_geom="floor",
+            foot_geoms=("bfoot", "ffoot"), geom_densities=("head",),
+            sets={
+                "2d": ("torso.density", "ground.friction"),
+                "high": (*(f"{b}.density" for b in _CHEETAH_BODIES), "head.density",
+                         *(f"{j}.armature" for j in _CHEETAH_JOINTS), *(f"{j}.damping" for j in _CHEETAH_JOINTS),
+                         "ground.friction"),
+            },
+        ),
+    )
+
+    def is_healthy(self, data):
+        return jnp.ones((), bool)
+
+    def reward_and_termination(self, before, after, action):
+        reward, _, metrics = super().reward_and_termination(before, after, action)
+        metrics = {k: v for k, v in metrics.items() if k != "reward_survive"}
+        return reward, jnp.zeros((), bool), metrics
+
+    def zero_metrics(self, zero):
+        return {k: zero for k in ("x_position", "x_velocity", "reward_forward", "reward_ctrl")}
+
+
+class InvertedPendulum(MjxTask):
+    """Reward 1 per step while ``|pole angle| ≤ 0.2``; the terminating step earns 0 (Gymnasium v5)."""
+
+    name = "inverted_pendulum"
+    obs_size = 4
+    spec = GymSpec(
+        xml="inverted_pendulum.xml", frame_skip=2, reset_noise=0.01,
+        params=TaskParams(bodies=("cart", "pole"), joints=("slider", "hinge"), pole_geom="cpole",
+                          sets={"1d": ("pole.length",)}),
+    )
+
+    def observe(self, data):
+        return jnp.concatenate([data.qpos, data.qvel])
+
+    def reward_and_termination(self, before, after, action):
+        obs = self.observe(after)
+        terminated = ~jnp.all(jnp.isfinite(obs)) | (jnp.abs(obs[1]) > 0.2)
+        reward = (~terminated).astype(obs.dtype)
+        return reward, terminated, {"reward_survive": reward}
+
+    def zero_metrics(self, zero):
+        return {"reward_survive": zero}
+
+
+_TASKS = {cls.name: cls for cls in (Hopper, Walker2d, HalfCheetah, InvertedPendulum)}
+
+
+def make_mjx_task(name: str, profile: str = DEFAULT_PROFILE) -> MjxTask:
+    if name not in _TASKS:
+        raise ValueError(f"unknown MJX task {name!r}; allowed: {', '.join(_TASKS)}")
+    return _TASKS[name](profile=profile)
