@@ -81,7 +81,7 @@ def smoothed_value_and_gradient(
 def smoothed_gradient(
     f: ScalarFn, phi: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True
 ) -> jax.Array:
-    """``[d]`` Proposition 1 gradient estimate at normalised ``phi`` ``[d]``; see :func:`smoothed_value_and_gradient`."""
+    """``[d]`` Proposition 1 estimate at normalised ``phi`` ``[d]``; see :func:`smoothed_value_and_gradient`."""
     return smoothed_value_and_gradient(f, phi, key, sigma=sigma, num_samples=num_samples, antithetic=antithetic).grad
 
 
