@@ -1,0 +1,80 @@
+"""Per-task default PPO configurations, and where each number comes from.
+
+Two scales per task:
+
+- ``"paper"``: the WR²L paper's setting (Abdullah et al. 2019, §6): 2×64 tanh actor and critic, 5,000–10,000
+  transitions per update (here ``num_envs * num_steps`` = 8,192 for the MuJoCo tasks), PPO + GAE. The paper gives
+  no other PPO numbers, so the rest are the standard PPO MuJoCo settings (Schulman et al. 2017, Table 3;
+  CleanRL's ``ppo_continuous_action``): lr 3e-4 annealed, γ 0.99, λ 0.95, clip 0.2, 10 epochs, minibatches of
+  256, no entropy bonus, gradient norm 0.5, observation normalisation.
+- ``"gpu"``: many parallel worlds with short unrolls for accelerator throughput, in the style of brax's and
+  MuJoCo Playground's PPO settings (2,048–4,096 worlds, unrolls of 16–32, 32 minibatches, a few epochs, reward
+  scaling, small entropy bonus). These are starting points for the GPU benchmarks of issue 3, not yet tuned
+  values: tune them there and record the outcome in ``docs/benchmarks.md``.
+
+``cartpole`` / ``cartpole_discrete`` (both scales the same): CleanRL's CartPole settings (4 worlds × 128 steps,
+4 epochs, 4 minibatches, γ 0.99, λ 0.95, clip 0.2, value clipping, lr annealing) with 8 worlds, no entropy bonus, a
+larger learning rate (3e-3, measured here: reaches a return of 500 in ~150k steps on the CPU, where 2.5e-4 needs
+~500k) and the paper's network.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
+
+SCALES = ("paper", "gpu")
+
+_CARTPOLE = PPOConfig(
+    PPOStatic(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4, num_iterations=150, anneal_lr=True),
+    PPOHyper(learning_rate=3e-3, ent_coef=0.0),
+)
+
+# Gymnasium-scale MuJoCo tasks at the paper's scale: 8 worlds x 1,024 steps = 8,192 transitions per update.
+_MUJOCO_PAPER = PPOStatic(num_envs=8, num_steps=1024, num_minibatches=32, update_epochs=10, anneal_lr=True)
+_MUJOCO_PAPER_HYPER = PPOHyper(learning_rate=3e-4, gamma=0.99, gae_lambda=0.95, ent_coef=0.0)
+
+_GPU = PPOStatic(num_envs=2048, num_steps=32, num_minibatches=32, update_epochs=4, anneal_lr=False)
+
+_PRESETS: dict[tuple[str, str], PPOConfig] = {
+    ("cartpole", "paper"): _CARTPOLE,
+    ("cartpole", "gpu"): _CARTPOLE,
+    ("cartpole_discrete", "paper"): _CARTPOLE,
+    ("cartpole_discrete", "gpu"): _CARTPOLE,
+    # 1M env steps: InvertedPendulum-v5 is solved (1,000) well within it by standard PPO.
+    ("inverted_pendulum", "paper"): PPOConfig(
+        dataclasses.replace(_MUJOCO_PAPER, num_iterations=122), _MUJOCO_PAPER_HYPER
+    ),
+    ("inverted_pendulum", "gpu"): PPOConfig(
+        dataclasses.replace(_GPU, num_envs=1024, num_steps=16, num_iterations=300),
+        PPOHyper(learning_rate=3e-4, gamma=0.99, ent_coef=1e-3, reward_scale=0.1),
+    ),
+    # 2M env steps each at the paper's scale (CleanRL's 1M is short of the returns issue 3 asks for).
+    ("hopper", "paper"): PPOConfig(dataclasses.replace(_MUJOCO_PAPER, num_iterations=244), _MUJOCO_PAPER_HYPER),
+    ("walker2d", "paper"): PPOConfig(dataclasses.replace(_MUJOCO_PAPER, num_iterations=244), _MUJOCO_PAPER_HYPER),
+    ("halfcheetah", "paper"): PPOConfig(dataclasses.replace(_MUJOCO_PAPER, num_iterations=244), _MUJOCO_PAPER_HYPER),
+    # ~50M env steps (2,048 worlds x 32 steps x 763 iterations) at GPU scale.
+    ("hopper", "gpu"): PPOConfig(
+        dataclasses.replace(_GPU, num_iterations=763),
+        PPOHyper(learning_rate=3e-4, gamma=0.99, ent_coef=1e-3, reward_scale=0.1),
+    ),
+    ("walker2d", "gpu"): PPOConfig(
+        dataclasses.replace(_GPU, num_iterations=763),
+        PPOHyper(learning_rate=3e-4, gamma=0.99, ent_coef=1e-3, reward_scale=0.1),
+    ),
+    ("halfcheetah", "gpu"): PPOConfig(
+        dataclasses.replace(_GPU, num_iterations=763, update_epochs=8),
+        PPOHyper(learning_rate=3e-4, gamma=0.99, ent_coef=1e-3, reward_scale=0.1),
+    ),
+}
+
+
+def default_config(task_name: str, scale: str = "paper") -> PPOConfig:
+    """The default configuration of ``task_name`` at ``scale`` (one of :data:`SCALES`)."""
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; allowed: {', '.join(SCALES)}")
+    tasks = sorted({t for t, _ in _PRESETS})
+    if (task_name, scale) not in _PRESETS:
+        raise ValueError(f"no PPO preset for task {task_name!r}; allowed: {', '.join(tasks)}")
+    return _PRESETS[(task_name, scale)]
