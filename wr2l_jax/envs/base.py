@@ -31,7 +31,8 @@ class EnvState:
       terminated: ``[]`` 1.0 when the last step reached a terminal state (unhealthy, out of bounds).
       truncated: ``[]`` 1.0 when the last step hit the episode step limit without terminating.
       steps: ``[]`` int32 steps taken in the current episode.
-      metrics: per-task diagnostics (reward terms, positions), each ``[]``.
+      metrics: per-task diagnostics (reward terms, positions), each ``[]``; the same keys after reset and step,
+        so states are a fixed pytree (``lax.scan`` carries).
     """
 
     physics: Any

@@ -79,7 +79,7 @@ class CartPole(Task):
 
     @property
     def base_model(self) -> CartPoleModel:
-        f = lambda v: jnp.asarray(v, dtype=jnp.float32)
+        f = lambda v: jnp.asarray(v, dtype=jnp.result_type(float))
         return CartPoleModel(
             gravity=f(9.8),
             cart_mass=f(_REF_CART_MASS),
@@ -99,6 +99,7 @@ class CartPole(Task):
             terminated=zero,
             truncated=zero,
             steps=jnp.zeros((), jnp.int32),
+            metrics={"x_position": state[0], "pole_angle": state[2]},
         )
 
     def state_vector(self, state: EnvState) -> jax.Array:

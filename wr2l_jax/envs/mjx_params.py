@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from wr2l_jax.envs._mjx import mjx
 
 from wr2l_jax.envs.params import ParamEntry, ParamSpec
 
@@ -175,7 +175,8 @@ def build_spec(task: str, mj_model: mujoco.MjModel, tp: TaskParams) -> ParamSpec
     if tp.pole_geom is not None:
         g = geoms[_geom_id(mj_model, tp.pole_geom)]
         length = 2 * g.half_length
-        entries.append(ParamEntry("pole.length", "length", tp.pole_geom, "m", length, 0.05, 10.0))
+        body = _name(mj_model, mujoco.mjtObj.mjOBJ_BODY, g.body_id)
+        entries.append(ParamEntry("pole.length", "length", body, "m", length, 0.05, 10.0))
     apply_fn = _make_apply(mj_model, tp, geoms, density_geoms)
     return ParamSpec(task=task, entries=tuple(entries), sets={k: tuple(v) for k, v in tp.sets.items()},
                      apply_fn=apply_fn)

@@ -14,6 +14,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.extend.core import Literal
 import numpy as np
 
 
@@ -104,15 +105,28 @@ class ParamSpec:
         return [s for s, members in self.sets.items() if name in members]
 
 
+def _depends_on_input(fn: Callable, x: jax.Array) -> Any:
+    """A pytree of booleans shaped like ``fn(x)``: which output leaves depend on ``x`` (forward data flow)."""
+    closed = jax.make_jaxpr(fn)(x)
+    jaxpr = closed.jaxpr
+    dependent = set(map(id, jaxpr.invars))
+    for eqn in jaxpr.eqns:
+        if any(not isinstance(v, Literal) and id(v) in dependent for v in eqn.invars):
+            dependent.update(map(id, eqn.outvars))
+    flags = [not isinstance(v, Literal) and id(v) in dependent for v in jaxpr.outvars]
+    return jax.tree.unflatten(jax.tree.structure(jax.eval_shape(fn, x)), flags)
+
+
 def _check_no_conflicts(task: str, entries: Sequence[ParamEntry]) -> None:
-    """Density and mass of one body both scale the same mass: allowing both would make φ ambiguous."""
-    by_body: dict[str, list[str]] = {}
+    """A body's mass set directly leaves no room for its density or length: allowing both would make φ ambiguous."""
+    by_element: dict[str, list[ParamEntry]] = {}
     for e in entries:
-        if e.quantity in ("density", "mass"):
-            by_body.setdefault(e.element, []).append(e.name)
-    clashes = {b: ns for b, ns in by_body.items() if len(ns) > 1}
+        if e.quantity in ("density", "mass", "length"):
+            by_element.setdefault(e.element, []).append(e)
+    clashes = {el: [e.name for e in es] for el, es in by_element.items()
+               if len(es) > 1 and any(e.quantity == "mass" for e in es)}
     if clashes:
-        raise ValueError(f"parameters {clashes} of {task!r} set the same mass twice; choose density or mass per body")
+        raise ValueError(f"parameters {clashes} of {task!r} set the same mass twice; choose one per body")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,6 +191,19 @@ class Parameterization:
                         f"{e.name} = {v:g} {e.unit} is outside its physical bounds [{e.low:g}, {e.high:g}]"
                     )
         return arr
+
+    def batch(self, model: Any, phis: jax.Array) -> tuple[Any, Any]:
+        """A batch of models for ``phis`` ``[n, d]``, and the ``in_axes`` pytree to ``vmap`` over it.
+
+        Only the fields that φ writes carry the batch axis (their ``in_axes`` leaf is 0; every other leaf is
+        ``None`` and shared), so ``n`` perturbed models cost the perturbed fields alone.
+        """
+        if not isinstance(phis, jax.core.Tracer):
+            self.validate(phis)
+        phis = jnp.asarray(phis)
+        axes = jax.tree.map(lambda d: 0 if d else None, _depends_on_input(lambda p: self.apply(model, p), phis[0]))
+        models = jax.vmap(lambda p: self.apply(model, p), out_axes=axes)(phis)
+        return models, axes
 
     def apply(self, model: Any, phi: jax.Array) -> Any:
         """The base ``model`` with φ written in. Pure and vmappable over ``phi`` (``[d]``).
