@@ -1,0 +1,205 @@
+"""The constraint W(φ): the mean squared 2-Wasserstein distance between successor distributions under φ and φ0.
+
+    W(φ) = E_{(s,a) ~ bucket} [ W2²( P_φ(·|s,a), P_φ0(·|s,a) ) ]
+
+The bucket of (s, a) pairs is collected once at φ0 with a uniformly random policy (:func:`collect_bucket`); it keeps
+the full simulator states, so every successor is computed from exactly the same state under φ and under φ0.
+Distances are measured in the task's ``state_vector`` space (``qpos, qvel`` for MJX) with each dimension divided by
+a per-dimension scale (default: its spread over the bucket), so positions, angles and velocities weigh alike.
+
+- Deterministic dynamics (:func:`wasserstein_objective`): each P is a Dirac, W2² is the squared scaled distance of
+  the two successors.
+- Stochastic dynamics (:func:`stochastic_wasserstein_objective`): additive Gaussian transition noise on the scaled
+  successor; W2² between successor samples, exactly (ott-jax's optimal matching) or by the Gaussian closed form.
+
+All objectives take normalised parameters ``x`` ``[d]`` (:mod:`wr2l_jax.coords`). H0 is their Hessian at ``x = 0``:
+``estimators.smoothed_hessian`` (Proposition 2) or, as a cross-check through the simulator, :func:`autodiff_hessian`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from ott.geometry import pointcloud
+from ott.tools import unreg
+
+from wr2l_jax.coords import Coords
+from wr2l_jax.envs.base import EnvState, Task
+from wr2l_jax.envs.params import Parameterization
+
+
+@struct.dataclass
+class Bucket:
+    """``B`` state–action pairs visited at φ0 by a uniformly random policy.
+
+    Attributes:
+      states: the simulator states, an :class:`EnvState` whose leaves carry a leading ``[B]`` axis.
+      actions: ``[B, action_size]`` (``[B]`` int32 for discrete tasks).
+      state_scale: ``[n]`` the per-dimension scale distances are measured in (divided by).
+    """
+
+    states: EnvState
+    actions: jax.Array
+    state_scale: jax.Array
+
+
+def _uniform_actions(task: Task, key: jax.Array, num: int) -> jax.Array:
+    if task.discrete_actions:
+        return jax.random.randint(key, (num,), 0, task.num_actions)
+    return jax.random.uniform(key, (num, task.action_size), minval=task.action_low, maxval=task.action_high)
+
+
+def collect_bucket(
+    task: Task, model: Any, key: jax.Array, *, num_envs: int, num_steps: int, state_scale=None, min_scale=1e-3
+) -> Bucket:
+    """Roll ``num_envs`` worlds for ``num_steps`` uniformly random actions under the reference ``model``.
+
+    Returns all ``B = num_envs · num_steps`` (state, action) pairs. A world that ends is reset in place, so every
+    recorded state is a live pre-step state and the bucket's size is fixed. ``state_scale`` ``[n]`` defaults to the
+    standard deviation of each state-vector dimension over the bucket, floored at ``min_scale`` times the largest
+    one so a dimension that never moves is not blown up.
+    """
+    reset_key, run_key = jax.random.split(key)
+    reset = jax.vmap(task.reset, in_axes=(None, 0))
+    step = jax.vmap(task.step, in_axes=(None, 0, 0))
+
+    def advance(states, step_key):
+        action_key, reset_key = jax.random.split(step_key)
+        actions = _uniform_actions(task, action_key, num_envs)
+        # The reset's metrics are kept so the carry has one structure (a step may add metric keys).
+        after = step(model, states, actions).replace(metrics=states.metrics)
+        fresh = reset(model, jax.random.split(reset_key, num_envs))
+        next_states = jax.tree.map(lambda f, a: jnp.where(_expand(after.done, a), f, a), fresh, after)
+        return next_states, (states, actions)
+
+    initial = reset(model, jax.random.split(reset_key, num_envs))
+    _, (states, actions) = jax.lax.scan(advance, initial, jax.random.split(run_key, num_steps))
+    flatten = lambda leaf: leaf.reshape((num_envs * num_steps,) + leaf.shape[2:])
+    states, actions = jax.tree.map(flatten, states), flatten(actions)
+    if state_scale is None:
+        spread = jnp.std(jax.vmap(task.state_vector)(states), axis=0)
+        state_scale = jnp.maximum(spread, min_scale * jnp.max(spread))
+    return Bucket(states=states, actions=actions, state_scale=jnp.asarray(state_scale))
+
+
+def _expand(done: jax.Array, leaf: jax.Array) -> jax.Array:
+    """``done`` ``[N]`` broadcast against a ``[N, ...]`` leaf."""
+    return done.reshape(done.shape + (1,) * (leaf.ndim - done.ndim))
+
+
+def scaled_successors(task: Task, model: Any, bucket: Bucket) -> jax.Array:
+    """``[B, n]`` the successor state vector of every bucket pair under ``model``, divided by the bucket's scale."""
+    successor = lambda s, a: task.state_vector(task.step(model, s, a))
+    return jax.vmap(successor)(bucket.states, bucket.actions) / bucket.state_scale
+
+
+def _successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket):
+    """``x [d] -> [B, n]`` scaled successors at normalised parameters (clipped into the physical bounds)."""
+
+    def at(x: jax.Array) -> jax.Array:
+        model = parameterization.apply(task.base_model, coords.to_physical(coords.clip(x)))
+        return scaled_successors(task, model, bucket)
+
+    return at
+
+
+def wasserstein_objective(
+    task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket
+) -> Callable[[jax.Array], jax.Array]:
+    """``W(x) -> []`` for deterministic dynamics: the mean over the bucket of the squared scaled distance between the
+    successor under ``x`` and under the reference (``x = 0``); ``W(0) = 0`` up to rounding.
+
+    The reference successors go through the same ``apply`` path as every perturbed one, so no constant that
+    ``apply`` recomputes can leave an offset at ``x = 0``.
+    """
+    successors = _successors_at(task, parameterization, coords, bucket)
+    reference = successors(jnp.zeros_like(coords.reference))
+    return lambda x: jnp.mean(jnp.sum((successors(x) - reference) ** 2, axis=-1))
+
+
+def gaussian_w2_squared(mean1: jax.Array, cov1: jax.Array, mean2: jax.Array, cov2: jax.Array) -> jax.Array:
+    """``[]`` closed-form W2² between N(mean1 ``[n]``, cov1 ``[n, n]``) and N(mean2, cov2):
+    ``‖m1 − m2‖² + tr(C1 + C2 − 2 (C2^½ C1 C2^½)^½)``."""
+    root2 = _psd_sqrt(cov2)
+    cross = _psd_sqrt(root2 @ cov1 @ root2)
+    return jnp.sum((mean1 - mean2) ** 2) + jnp.trace(cov1 + cov2 - 2.0 * cross)
+
+
+def _psd_sqrt(matrix: jax.Array) -> jax.Array:
+    # Clipping at 0 absorbs the tiny negative eigenvalues rounding gives a PSD matrix.
+    eigenvalues, vectors = jnp.linalg.eigh(0.5 * (matrix + matrix.T))
+    return (vectors * jnp.sqrt(jnp.maximum(eigenvalues, 0.0))) @ vectors.T
+
+
+def empirical_w2_squared(samples1: jax.Array, samples2: jax.Array) -> jax.Array:
+    """``[]`` exact W2² between two uniform empirical measures of ``[m, n]`` samples each (ott-jax optimal matching)."""
+    cost, _ = unreg.hungarian(pointcloud.PointCloud(samples1, samples2))
+    return cost
+
+
+def _sample_moments(samples: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Mean ``[n]`` and covariance ``[n, n]`` of ``[m, n]`` samples."""
+    mean = jnp.mean(samples, axis=0)
+    centred = samples - mean
+    return mean, centred.T @ centred / (samples.shape[0] - 1)
+
+
+def stochastic_wasserstein_objective(
+    task: Task,
+    parameterization: Parameterization,
+    coords: Coords,
+    bucket: Bucket,
+    key: jax.Array,
+    *,
+    noise_std,
+    num_samples: int,
+    method: str = "empirical",
+) -> Callable[[jax.Array], jax.Array]:
+    """``W(x) -> []`` for stochastic dynamics ``P_x(·|s,a) = N(successor_x(s,a), noise_std² I)`` in scaled units.
+
+    Each bucket pair draws ``num_samples`` successors under ``x`` and, independently, under the reference; the
+    noise is drawn once from ``key`` (common random numbers), so W is a deterministic function of ``x``.
+    ``method="empirical"``: exact W2² of the two sample sets (optimal matching, O(num_samples³) per pair).
+    ``method="gaussian"``: the closed form between Gaussians fitted to the two sample sets.
+    Both estimate from finite samples, so ``W(0)`` is a small positive bias (it falls as the sample count grows);
+    the baseline of the variance-reduced Hessian estimate removes it. With this additive noise the exact W2² is the
+    deterministic one; the option exists for dynamics whose noise is not a pure translation.
+    """
+    if method not in ("empirical", "gaussian"):
+        raise ValueError(f"method must be 'empirical' or 'gaussian', got {method!r}")
+    if int(num_samples) < 2:
+        raise ValueError(f"num_samples must be at least 2, got {num_samples}")
+    successors = _successors_at(task, parameterization, coords, bucket)
+    reference = successors(jnp.zeros_like(coords.reference))
+    shape = (2, reference.shape[0], num_samples, reference.shape[1])
+    noise = noise_std * jax.random.normal(key, shape, reference.dtype)
+    reference_samples = reference[:, None, :] + noise[1]
+
+    def pair_distance(samples, ref_samples):
+        if method == "empirical":
+            return empirical_w2_squared(samples, ref_samples)
+        return gaussian_w2_squared(*_sample_moments(samples), *_sample_moments(ref_samples))
+
+    def objective(x: jax.Array) -> jax.Array:
+        samples = successors(x)[:, None, :] + noise[0]
+        return jnp.mean(jax.vmap(pair_distance)(samples, reference_samples))
+
+    return objective
+
+
+def autodiff_hessian(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket) -> jax.Array:
+    """``[d, d]`` H0 of :func:`wasserstein_objective` at ``x = 0`` by autodiff through the simulator step.
+
+    With residuals ``r_b(x)`` = scaled successor under ``x`` minus under the reference, ``W = mean_b ‖r_b‖²`` and
+    ``∇²W = mean_b 2 (J_bᵀJ_b + Σ_i r_bi ∇²r_bi)``; at ``x = 0`` every ``r_b`` vanishes, so ``H0 = mean_b 2 J_bᵀJ_b``
+    exactly and only first derivatives are needed. They are forward mode (``jacfwd``): MJX's constraint solver is a
+    ``while_loop``, which reverse mode cannot differentiate, and the second-order forward pass would multiply the
+    vanishing residuals by derivatives of the solver that can be non-finite (0 · NaN). The cross-check for the
+    zero-order estimate ``smoothed_hessian(w, zeros(d), key, ...)`` on differentiable tasks.
+    """
+    jacobians = jax.jacfwd(_successors_at(task, parameterization, coords, bucket))(jnp.zeros_like(coords.reference))
+    return 2.0 * jnp.einsum("bni,bnj->ij", jacobians, jacobians) / jacobians.shape[0]
