@@ -1,0 +1,178 @@
+"""Phase I: the closed-form step, feasibility of every iterate, convergence on a toy problem, degenerate cases."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.optimize
+
+from wr2l_jax.adversary import (
+    AdversaryConfig,
+    WassersteinBall,
+    adversary_step,
+    closed_form_target,
+    initial_state,
+    phase_one,
+    search_direction,
+)
+from wr2l_jax.coords import Coords
+from wr2l_jax.envs import make
+from wr2l_jax.estimators import make_positive_definite
+
+H0 = jnp.array([[4.0, 1.0, 0.0], [1.0, 2.0, 0.5], [0.0, 0.5, 1.0]])
+EPSILON = 0.05
+
+
+def ball_for(hessian, center=None, low=-jnp.inf, high=jnp.inf):
+    d = hessian.shape[0]
+    pd = make_positive_definite(hessian)
+    center = jnp.zeros(d) if center is None else center
+    return WassersteinBall(center, pd.matrix, pd.inverse, jnp.full(d, low), jnp.full(d, high))
+
+
+def random_instance(seed, d):
+    rng = np.random.default_rng(seed)
+    root = rng.normal(size=(d, d))
+    return root @ root.T + 0.1 * np.eye(d), rng.normal(size=d), rng.normal(size=d), rng.uniform(0.01, 1.0)
+
+
+@pytest.mark.parametrize("seed, d", [(0, 2), (1, 3), (2, 5), (3, 8), (4, 4)])
+def test_closed_form_target_equals_slsqp_minimiser(seed, d):
+    hessian, grad, center, epsilon = random_instance(seed, d)
+    constraint = {"type": "ineq", "fun": lambda phi: epsilon - 0.5 * (phi - center) @ hessian @ (phi - center)}
+    result = scipy.optimize.minimize(
+        lambda phi: grad @ phi, center, method="SLSQP", constraints=[constraint], options={"ftol": 1e-12}
+    )
+    assert result.success, result.message
+    ball = ball_for(jnp.asarray(hessian, jnp.float32), center=jnp.asarray(center, jnp.float32))
+    target = closed_form_target(jnp.asarray(grad, jnp.float32), ball, epsilon)
+    np.testing.assert_allclose(target, result.x, atol=2e-3 * (1 + np.abs(result.x).max()))
+
+
+def sampled_toy_objective(x, key):
+    """A wiggly J with episode noise; common random numbers make it deterministic given the key."""
+    noise = 0.01 * jax.random.normal(key, ())
+    return jnp.sum(jnp.sin(3.0 * x)) + jnp.array([1.0, -2.0, 0.5]) @ x + noise
+
+
+@functools.partial(jax.jit, static_argnames=("objective", "num_steps"))
+def run_steps(objective, ball, key, config, *, num_steps):
+    """``num_steps`` adversary steps from the center; the trajectory of states (leaves ``[num_steps, ...]``)."""
+
+    def step(state, k):
+        state = adversary_step(objective, ball, state, k, config)
+        return state, state
+
+    _, states = jax.lax.scan(step, initial_state(ball.center, ball), jax.random.split(key, num_steps))
+    return states
+
+
+def test_every_phase_one_iterate_stays_in_the_ball_and_the_box():
+    ball = ball_for(H0, low=-0.08, high=0.3)
+    config = AdversaryConfig(epsilon=EPSILON, sigma=0.05, num_samples=16)
+    states = run_steps(sampled_toy_objective, ball, jax.random.PRNGKey(0), config, num_steps=12)
+    quad = jax.vmap(ball.quadratic_distance)(states.x)
+    np.testing.assert_allclose(quad, states.wasserstein, rtol=1e-5)
+    assert np.all(np.asarray(quad) <= EPSILON * (1 + 1e-5) + 1e-7), quad
+    assert np.all(np.asarray(states.x) >= -0.08 - 1e-6) and np.all(np.asarray(states.x) <= 0.3 + 1e-6)
+    assert float(jnp.max(states.step_size)) > 0  # it moved
+    # It ends on the boundary of the feasible set (here the box's lower face binds before the ellipsoid does).
+    assert float(quad[-1]) > 0.95 * EPSILON or float(jnp.min(states.x[-1])) < -0.08 + 1e-3, states.x[-1]
+    assert float(states.objective[-1]) < float(sampled_toy_objective(jnp.zeros(3), jax.random.PRNGKey(9))) - 0.1
+
+
+def ellipsoid_projection(a, hessian, epsilon):
+    """argmin ½‖x − a‖² s.t. ½ xᵀHx ≤ ε, by bisection on the multiplier of x(λ) = (I + λH)⁻¹a (float64)."""
+    x_of = lambda lam: np.linalg.solve(np.eye(len(a)) + lam * hessian, a)
+    excess = lambda lam: 0.5 * x_of(lam) @ hessian @ x_of(lam) - epsilon
+    return x_of(scipy.optimize.brentq(excess, 0.0, 1e6, xtol=1e-14))
+
+
+def test_phase_one_converges_to_the_known_minimiser_on_the_ellipsoid():
+    a = np.array([0.6, -0.4, 0.5])
+    expected = ellipsoid_projection(a, np.asarray(H0, np.float64), EPSILON)
+    objective = lambda x, key: 0.5 * jnp.sum((x - jnp.asarray(a, jnp.float32)) ** 2)
+    config = AdversaryConfig(epsilon=EPSILON, sigma=0.05, num_samples=256, max_iterations=40)
+    state = jax.jit(phase_one, static_argnums=0)(objective, ball_for(H0), jnp.zeros(3), jax.random.PRNGKey(1), config)
+    assert int(state.iteration) == 40
+    np.testing.assert_allclose(state.x, expected, atol=0.01 * np.linalg.norm(expected))
+    np.testing.assert_allclose(state.wasserstein, EPSILON, rtol=0.02)
+
+
+def test_phase_one_vmaps_over_epsilon():
+    epsilons = jnp.array([0.0, 0.01, 0.1])
+    objective = lambda x, key: jnp.array([1.0, -1.0, 0.5]) @ x
+
+    def solve(epsilon):
+        config = AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=3)
+        return phase_one(objective, ball_for(H0), jnp.zeros(3), jax.random.PRNGKey(2), config)
+
+    states = jax.jit(jax.vmap(solve))(epsilons)
+    # A linear J is minimised on the boundary in one full step.
+    np.testing.assert_allclose(states.wasserstein, epsilons, rtol=1e-4, atol=1e-7)
+    np.testing.assert_array_equal(states.x[0], jnp.zeros(3))
+
+
+def test_degenerate_cases_are_finite():
+    ball = ball_for(H0)
+    x = jnp.array([0.05, 0.0, -0.02])
+    for grad, epsilon in [(jnp.zeros(3), EPSILON), (jnp.full(3, 1e-30), EPSILON), (jnp.ones(3), 0.0)]:
+        target = closed_form_target(grad, ball, epsilon)
+        assert np.all(np.isfinite(target)) and np.all(np.isfinite(search_direction(grad, x, ball, epsilon)))
+    np.testing.assert_array_equal(closed_form_target(jnp.zeros(3), ball, EPSILON), ball.center)
+    np.testing.assert_array_equal(closed_form_target(jnp.ones(3), ball, 0.0), ball.center)
+    # A constant J has g = 0: Phase I stops after one iteration without moving.
+    constant = lambda x, key: jnp.zeros(())
+    state = phase_one(constant, ball, x, jax.random.PRNGKey(0), AdversaryConfig(epsilon=EPSILON, num_samples=4))
+    assert int(state.iteration) == 1 and float(state.step_size) == 0.0
+    np.testing.assert_array_equal(state.x, x)
+    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(state))
+    # ε = 0 pins the adversary at the reference; a nearly singular H0 is floored and stays finite.
+    zero_ball = phase_one(sampled_toy_objective, ball, jnp.zeros(3), jax.random.PRNGKey(0), AdversaryConfig(0.0))
+    np.testing.assert_array_equal(zero_ball.x, jnp.zeros(3))
+    flat = ball_for(jnp.diag(jnp.array([1.0, 1e-12, 0.0])))
+    assert np.all(
+        np.isfinite(
+            phase_one(sampled_toy_objective, flat, jnp.zeros(3), jax.random.PRNGKey(0), AdversaryConfig(EPSILON)).x
+        )
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(epsilon=-0.1), "epsilon"),
+        (dict(epsilon=0.1, sigma=0.0), "sigma"),
+        (dict(epsilon=0.1, num_samples=7), "even"),
+        (dict(epsilon=0.1, backtrack=1.0), "backtrack"),
+        (dict(epsilon=0.1, armijo=0.0), "armijo"),
+        (dict(epsilon=0.1, grad_tol=-1.0), "grad_tol"),
+        (dict(epsilon=0.1, max_iterations=0), "max_iterations"),
+        (dict(epsilon=0.1, num_step_sizes=0), "num_step_sizes"),
+    ],
+)
+def test_bad_configs_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        AdversaryConfig(**kwargs)
+
+
+def test_x0_of_the_wrong_dimension_raises():
+    with pytest.raises(ValueError, match="dimension"):
+        phase_one(sampled_toy_objective, ball_for(H0), jnp.zeros(2), jax.random.PRNGKey(0), AdversaryConfig(0.1))
+
+
+def test_coords_map_physical_and_normalised_parameters_and_bound_the_ball():
+    params = make("cartpole").parameters("2d")
+    coords = Coords.from_parameterization(params)
+    phi = jnp.array([1.5, 0.8])
+    np.testing.assert_allclose(coords.to_normalised(phi), [0.5, -0.2], rtol=1e-6)
+    np.testing.assert_allclose(coords.to_physical(coords.to_normalised(phi)), phi, rtol=1e-6)
+    np.testing.assert_allclose(
+        coords.to_physical(coords.clip(jnp.array([-5.0, 50.0]))), params.low * [1, 0] + [0, 20], rtol=1e-6
+    )
+    ball = WassersteinBall.from_coords(make_positive_definite(jnp.eye(2)), coords)
+    np.testing.assert_allclose(ball.low, coords.to_normalised(jnp.asarray(params.low, jnp.float32)))
+    with pytest.raises(ValueError, match="positive"):
+        Coords.from_parameterization(params, scale=[1.0, 0.0])

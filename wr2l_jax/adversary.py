@@ -1,0 +1,243 @@
+"""Phase I of WR²L: with the policy fixed, move the dynamics towards the worst case inside the Wasserstein ball.
+
+Each iteration linearises the sampled return J around the current x, takes the closed-form minimiser of the linear
+model over the ellipsoid ``½ (x − x0)ᵀ H0 (x − x0) ≤ ε`` (paper, Eq. 6 and its appendix derivation),
+
+    target = x0 − sqrt(2ε / gᵀH0⁻¹g) · H0⁻¹g,      p = target − x,      x ← x + α p,
+
+and picks α by backtracking on the sampled objective with the Armijo condition. Because x and the target both lie
+in the (convex) ellipsoid, every iterate does too. Everything is in normalised coordinates (:mod:`wr2l_jax.coords`):
+x0 = 0 is the reference simulator, and σ, ε, H0 and the gradients are all per relative change of φ.
+
+The trainer calls :func:`phase_one` (a ``lax.while_loop``) or :func:`adversary_step` inside ``jit``, with
+``J(x, key) -> []`` closed over the current policy (see :func:`wr2l_jax.episodes.return_objective`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from wr2l_jax.coords import Coords
+from wr2l_jax.estimators import PositiveDefinite, check_sample_config, smoothed_value_and_gradient
+
+Objective = Callable[[jax.Array, jax.Array], jax.Array]  # J(x [d], episode key) -> [] mean return
+
+
+def _concrete(value) -> float | None:
+    """``value`` as a float when it is known at trace time, else ``None`` (traced values are not validated)."""
+    if isinstance(value, jax.core.Tracer):
+        return None
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return None
+
+
+@struct.dataclass
+class AdversaryConfig:
+    """Phase I settings. Float fields are traced (a sweep over ε is a ``vmap``); int/bool fields set shapes.
+
+    Attributes:
+      epsilon: radius ε ≥ 0 of the Wasserstein ball, in the W units of the normalised coordinates.
+      sigma: perturbation size σ > 0 of the zero-order gradient (relative change of φ).
+      grad_tol: stop once ‖g‖ ≤ grad_tol (a step is not taken from such a point).
+      armijo: sufficient-decrease constant c1 ∈ (0, 1): accept α when J(x + αp) ≤ J(x) + c1 α gᵀp.
+      backtrack: step-size ratio β ∈ (0, 1): candidate steps are 1, β, β², ...
+      num_samples: J evaluations per gradient estimate (even when antithetic).
+      max_iterations: iteration cap of the inner loop.
+      num_step_sizes: how many candidate steps the line search tries (all in one batched evaluation).
+      antithetic: antithetic pairs in the gradient estimate.
+    """
+
+    epsilon: float
+    sigma: float = 0.05
+    grad_tol: float = 1e-6
+    armijo: float = 1e-4
+    backtrack: float = 0.5
+    num_samples: int = struct.field(pytree_node=False, default=32)
+    max_iterations: int = struct.field(pytree_node=False, default=10)
+    num_step_sizes: int = struct.field(pytree_node=False, default=6)
+    antithetic: bool = struct.field(pytree_node=False, default=True)
+
+    def __post_init__(self):
+        check_sample_config(sigma=self.sigma, num_samples=self.num_samples, antithetic=self.antithetic)
+        checks = {
+            "epsilon": (self.epsilon, lambda v: v >= 0.0, ">= 0"),
+            "grad_tol": (self.grad_tol, lambda v: v >= 0.0, ">= 0"),
+            "armijo": (self.armijo, lambda v: 0.0 < v < 1.0, "in (0, 1)"),
+            "backtrack": (self.backtrack, lambda v: 0.0 < v < 1.0, "in (0, 1)"),
+        }
+        for name, (value, ok, rule) in checks.items():
+            v = _concrete(value)
+            if v is not None and not ok(v):
+                raise ValueError(f"{name} must be {rule}, got {value}")
+        for name in ("max_iterations", "num_step_sizes"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+@struct.dataclass
+class WassersteinBall:
+    """The feasible set: ``½ (x − center)ᵀ H0 (x − center) ≤ ε`` within the box ``[low, high]``, normalised units.
+
+    Attributes:
+      center: ``[d]`` the reference x0 (0 in normalised coordinates); must lie inside the box.
+      hessian: ``[d, d]`` positive-definite H0 (see :func:`wr2l_jax.estimators.make_positive_definite`).
+      hessian_inv: ``[d, d]`` its inverse.
+      low, high: ``[d]`` the physical bounds in normalised coordinates (may be ±inf).
+    """
+
+    center: jax.Array
+    hessian: jax.Array
+    hessian_inv: jax.Array
+    low: jax.Array
+    high: jax.Array
+
+    @classmethod
+    def from_coords(cls, h0: PositiveDefinite, coords: Coords) -> WassersteinBall:
+        """The ball around the reference (x0 = 0) bounded by the coordinates' physical limits."""
+        return cls(
+            center=jnp.zeros_like(coords.reference),
+            hessian=h0.matrix,
+            hessian_inv=h0.inverse,
+            low=coords.x_low,
+            high=coords.x_high,
+        )
+
+    def quadratic_distance(self, x: jax.Array) -> jax.Array:
+        """``[]`` the second-order model ½ δᵀH0δ of W at ``x`` ``[d]``, δ = x − center."""
+        delta = x - self.center
+        return 0.5 * delta @ self.hessian @ delta
+
+
+@struct.dataclass
+class AdversaryState:
+    """Phase I iterate.
+
+    Attributes:
+      x: ``[d]`` current normalised parameters.
+      objective: ``[]`` sampled J at ``x`` (with the last iteration's episode keys).
+      grad_norm: ``[]`` ‖g‖ of the last gradient estimate (``inf`` before the first).
+      step_size: ``[]`` α of the last step (0: no step satisfied Armijo, or no descent direction).
+      wasserstein: ``[]`` ½ δᵀH0δ at ``x``.
+      iteration: ``[]`` int32 iterations done.
+    """
+
+    x: jax.Array
+    objective: jax.Array
+    grad_norm: jax.Array
+    step_size: jax.Array
+    wasserstein: jax.Array
+    iteration: jax.Array
+
+
+def closed_form_target(grad: jax.Array, ball: WassersteinBall, epsilon) -> jax.Array:
+    """``[d]`` argmin of ``gᵀx`` over the ellipsoid (box ignored): ``x0 − sqrt(2ε / gᵀH0⁻¹g) H0⁻¹g``.
+
+    ``g`` is normalised first, so a tiny gradient gives the same (well-conditioned) point as a large one in its
+    direction; ``g = 0`` (every point optimal) and ``ε = 0`` give the center.
+    """
+    norm = jnp.linalg.norm(grad)
+    unit = grad / jnp.where(norm > 0.0, norm, 1.0)
+    direction = ball.hessian_inv @ unit
+    curvature = unit @ direction  # ≥ 1/λ_max(H0) > 0 for a unit vector, unless g = 0
+    scale = jnp.sqrt(2.0 * epsilon / jnp.where(curvature > 0.0, curvature, 1.0))
+    return ball.center - jnp.where(curvature > 0.0, scale, 0.0) * direction
+
+
+def shrink_into_box(point: jax.Array, ball: WassersteinBall) -> jax.Array:
+    """``[d]`` ``point`` moved towards the center until it lies in the box.
+
+    Shrinking towards the center (rather than clipping) keeps a point of the ellipsoid inside it.
+    """
+    offset = point - ball.center
+    room = jnp.where(offset > 0.0, ball.high - ball.center, ball.low - ball.center)
+    ratio = jnp.where(offset != 0.0, room / jnp.where(offset != 0.0, offset, 1.0), jnp.inf)
+    return ball.center + jnp.minimum(1.0, jnp.min(ratio)) * offset
+
+
+def search_direction(grad: jax.Array, x: jax.Array, ball: WassersteinBall, epsilon) -> jax.Array:
+    """``[d]`` p = target − x, the target being the closed-form minimiser shrunk into the box."""
+    return shrink_into_box(closed_form_target(grad, ball, epsilon), ball) - x
+
+
+def _line_search(f, x, direction, slope, config: AdversaryConfig):
+    """Largest α ∈ {1, β, β², ...} with ``f(x + αp) ≤ f(x) + c1 α gᵀp``; all candidates in one batched call.
+
+    Returns ``(α, f(x + αp), f(x))``; α = 0 when no candidate passes or ``p`` is not a descent direction. The
+    Wolfe curvature condition is not checked: it would need a fresh zero-order gradient at every candidate, and
+    backtracking from α = 1 already rules out steps that are too short.
+    """
+    alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=x.dtype)
+    points = jnp.concatenate([x[None], x + alphas[:, None] * direction])
+    values = jax.vmap(f)(points)
+    current, trial = values[0], values[1:]
+    accepted = (trial <= current + config.armijo * alphas * slope) & (slope < 0.0)
+    first = jnp.argmax(accepted)
+    found = jnp.any(accepted)
+    return jnp.where(found, alphas[first], 0.0), jnp.where(found, trial[first], current), current
+
+
+def adversary_step(
+    objective: Objective, ball: WassersteinBall, state: AdversaryState, key: jax.Array, config: AdversaryConfig
+) -> AdversaryState:
+    """One Phase I iteration from ``state``: estimate g, take the closed-form direction, backtrack.
+
+    ``key`` is split into the gradient's perturbation noise and one episode key shared by every evaluation of this
+    iteration (common random numbers for the gradient and the line search). No step is taken when ‖g‖ ≤ grad_tol.
+    """
+    grad_key, episode_key = jax.random.split(key)
+    f = lambda x: objective(x, episode_key)
+    estimate = smoothed_value_and_gradient(
+        f, state.x, grad_key, sigma=config.sigma, num_samples=config.num_samples, antithetic=config.antithetic
+    )
+    grad_norm = jnp.linalg.norm(estimate.grad)
+    moving = grad_norm > config.grad_tol
+    direction = jnp.where(moving, search_direction(estimate.grad, state.x, ball, config.epsilon), 0.0)
+    alpha, value, _ = _line_search(f, state.x, direction, estimate.grad @ direction, config)
+    x = state.x + alpha * direction
+    return AdversaryState(
+        x=x,
+        objective=value,
+        grad_norm=grad_norm,
+        step_size=alpha,
+        wasserstein=ball.quadratic_distance(x),
+        iteration=state.iteration + 1,
+    )
+
+
+def initial_state(x0: jax.Array, ball: WassersteinBall) -> AdversaryState:
+    """The state before the first iteration at a feasible ``x0`` ``[d]`` (the reference, or last Phase I's result)."""
+    zero = jnp.zeros((), x0.dtype)
+    return AdversaryState(
+        x=x0,
+        objective=zero,
+        grad_norm=jnp.full((), jnp.inf, x0.dtype),
+        step_size=zero,
+        wasserstein=ball.quadratic_distance(x0),
+        iteration=jnp.zeros((), jnp.int32),
+    )
+
+
+def phase_one(
+    objective: Objective, ball: WassersteinBall, x0: jax.Array, key: jax.Array, config: AdversaryConfig
+) -> AdversaryState:
+    """Run Phase I from a feasible ``x0`` ``[d]`` until ``max_iterations`` or ‖g‖ ≤ ``grad_tol``.
+
+    A ``lax.while_loop`` of :func:`adversary_step`; iteration ``j`` uses ``fold_in(key, j)``. Returns the final
+    state; ``state.x`` is the worst case found (normalised; ``coords.to_physical`` maps it back).
+    """
+    if x0.shape != ball.center.shape:
+        raise ValueError(f"x0 has shape {x0.shape}; the ball has dimension {ball.center.shape}")
+
+    def running(state):
+        return (state.iteration < config.max_iterations) & (state.grad_norm > config.grad_tol)
+
+    def advance(state):
+        return adversary_step(objective, ball, state, jax.random.fold_in(key, state.iteration), config)
+
+    return jax.lax.while_loop(running, advance, initial_state(x0, ball))
