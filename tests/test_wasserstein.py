@@ -101,3 +101,19 @@ def test_stochastic_w_rejects_bad_options(cartpole):
         W.stochastic_wasserstein_objective(
             task, params, coords, bucket, jax.random.PRNGKey(0), noise_std=0.1, num_samples=4, method="sinkhorn"
         )
+
+
+def test_zero_order_h0_matches_autodiff_on_inverted_pendulum():
+    """The same cross-check through MJX (pole length, 1-D); ~2 minutes of CPU compile, so a tiny bucket."""
+    task = make("inverted_pendulum")
+    params = task.parameters("1d")
+    coords = Coords.from_parameterization(params)
+    bucket = W.collect_bucket(task, task.base_model, jax.random.PRNGKey(0), num_envs=2, num_steps=4)
+    w = W.wasserstein_objective(task, params, coords, bucket)
+    exact = W.autodiff_hessian(task, params, coords, bucket)
+    estimate = jax.jit(lambda k: smoothed_hessian(w, jnp.zeros(1), k, sigma=0.05, num_samples=4096))(
+        jax.random.PRNGKey(1)
+    )
+    # In 1-D the estimator's relative spread is √18.5 / √n ≈ 7 % at n = 4,096: 20 % is three standard deviations.
+    assert float(exact[0, 0]) > 0
+    np.testing.assert_allclose(estimate, exact, rtol=0.2)
