@@ -22,19 +22,14 @@ import jax.numpy as jnp
 from flax import struct
 
 from wr2l_jax.coords import Coords
-from wr2l_jax.estimators import PositiveDefinite, check_sample_config, smoothed_value_and_gradient
+from wr2l_jax.estimators import (
+    PositiveDefinite,
+    check_sample_config,
+    concrete_float,
+    smoothed_value_and_gradient,
+)
 
 Objective = Callable[[jax.Array, jax.Array], jax.Array]  # J(x [d], episode key) -> [] mean return
-
-
-def _concrete(value) -> float | None:
-    """``value`` as a float when it is known at trace time, else ``None`` (traced values are not validated)."""
-    if isinstance(value, jax.core.Tracer):
-        return None
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return None
 
 
 @struct.dataclass
@@ -72,7 +67,7 @@ class AdversaryConfig:
             "backtrack": (self.backtrack, lambda v: 0.0 < v < 1.0, "in (0, 1)"),
         }
         for name, (value, ok, rule) in checks.items():
-            v = _concrete(value)
+            v = concrete_float(value)
             if v is not None and not ok(v):
                 raise ValueError(f"{name} must be {rule}, got {value}")
         for name in ("max_iterations", "num_step_sizes"):
@@ -168,7 +163,7 @@ def search_direction(grad: jax.Array, x: jax.Array, ball: WassersteinBall, epsil
 def _line_search(f, x, direction, slope, config: AdversaryConfig):
     """Largest α ∈ {1, β, β², ...} with ``f(x + αp) ≤ f(x) + c1 α gᵀp``; all candidates in one batched call.
 
-    Returns ``(α, f(x + αp), f(x))``; α = 0 when no candidate passes or ``p`` is not a descent direction. The
+    Returns ``(α, f(x + αp))``; α = 0 when no candidate passes or ``p`` is not a descent direction. The
     Wolfe curvature condition is not checked: it would need a fresh zero-order gradient at every candidate, and
     backtracking from α = 1 already rules out steps that are too short.
     """
@@ -179,7 +174,7 @@ def _line_search(f, x, direction, slope, config: AdversaryConfig):
     accepted = (trial <= current + config.armijo * alphas * slope) & (slope < 0.0)
     first = jnp.argmax(accepted)
     found = jnp.any(accepted)
-    return jnp.where(found, alphas[first], 0.0), jnp.where(found, trial[first], current), current
+    return jnp.where(found, alphas[first], 0.0), jnp.where(found, trial[first], current)
 
 
 def adversary_step(
@@ -198,7 +193,7 @@ def adversary_step(
     grad_norm = jnp.linalg.norm(estimate.grad)
     moving = grad_norm > config.grad_tol
     direction = jnp.where(moving, search_direction(estimate.grad, state.x, ball, config.epsilon), 0.0)
-    alpha, value, _ = _line_search(f, state.x, direction, estimate.grad @ direction, config)
+    alpha, value = _line_search(f, state.x, direction, estimate.grad @ direction, config)
     x = state.x + alpha * direction
     return AdversaryState(
         x=x,

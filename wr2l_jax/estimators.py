@@ -35,9 +35,20 @@ class PositiveDefinite(NamedTuple):
     num_floored: jax.Array
 
 
+def concrete_float(value) -> float | None:
+    """``value`` as a float when it is known at trace time, else ``None`` (traced values cannot be validated)."""
+    if isinstance(value, jax.core.Tracer):
+        return None
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return None
+
+
 def check_sample_config(*, sigma, num_samples: int, antithetic: bool) -> None:
     """Raise ``ValueError`` for a σ that is not positive or a sample count that is unusable."""
-    if not isinstance(sigma, jax.core.Tracer) and not float(sigma) > 0.0:
+    value = concrete_float(sigma)
+    if value is not None and not value > 0.0:
         raise ValueError(f"sigma must be > 0, got {sigma}")
     if int(num_samples) < 1 or (antithetic and int(num_samples) % 2):
         raise ValueError(
