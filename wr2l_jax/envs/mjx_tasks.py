@@ -11,7 +11,6 @@ settings. The measured speed and fidelity of each are in ``docs/benchmarks.md``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import os
 
 import gymnasium
@@ -83,10 +82,12 @@ class MjxTask(Task):
         self.action_low = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 0])
         self.action_high = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 1])
         self.dt = self.mj_model.opt.timestep * self.spec.frame_skip
+        # Built eagerly: a lazily built model first read inside jit would cache a tracer.
+        self._base_model = mjx.put_model(self.mj_model)
 
-    @functools.cached_property
+    @property
     def base_model(self) -> mjx.Model:
-        return mjx.put_model(self.mj_model)
+        return self._base_model
 
     def reset(self, model: mjx.Model, key: jax.Array) -> EnvState:
         kq, kv = jax.random.split(key)
