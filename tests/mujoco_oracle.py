@@ -45,7 +45,7 @@ def compiled_model(task, values: dict[str, float]) -> mujoco.MjModel:
             geom.fromto = np.concatenate([start, end])
     for joint in spec.joints:
         if f"{joint.name}.damping" in values:
-            joint.damping = values[f"{joint.name}.damping"]
+            joint.damping = [values[f"{joint.name}.damping"], *joint.damping[1:]]
         if f"{joint.name}.armature" in values:
             joint.armature = values[f"{joint.name}.armature"]
     model = spec.compile()

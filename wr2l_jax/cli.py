@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import sys
 from collections.abc import Callable
 
@@ -47,8 +49,50 @@ def _add_params(sub) -> None:
     p.set_defaults(func=cmd_params)
 
 
-# Each entry adds one subcommand to the parser; modules of other commands append theirs.
-COMMANDS: list[Callable] = [_add_params]
+def cmd_train(args: argparse.Namespace) -> int:
+    import jax
+
+    from wr2l_jax.train.config import preset
+    from wr2l_jax.train.run import NonFiniteError, train_run
+
+    name = args.preset
+    if name is None:
+        name = "paper" if jax.default_backend() != "cpu" else "smoke"
+        if name == "smoke":
+            print("wr2l: no accelerator found: using the CPU-sized 'smoke' preset (--preset paper for the full run)",
+                  file=sys.stderr)
+    overrides = {"algo": args.algo, "seed": args.seed}
+    if args.params:
+        overrides["params"] = args.params if "," not in args.params else tuple(args.params.split(","))
+    config = preset(args.env, name, **overrides)
+    if args.epsilon is not None:
+        config = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, epsilon=args.epsilon))
+    out = args.out or os.path.join("runs", f"{config.env}-{config.algo}-{name}-seed{config.seed}")
+    try:
+        summary = train_run(config, out, resume=args.resume)
+    except NonFiniteError as err:
+        print(f"wr2l: training stopped: {err}; the last good checkpoint is kept in {out}", file=sys.stderr)
+        return 3
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train WR2L (or the PPO baseline) and write a run directory")
+    p.add_argument("--env", required=True, choices=TASK_NAMES)
+    p.add_argument("--algo", default="wr2l", choices=("wr2l", "ppo"))
+    p.add_argument("--preset", default=None, choices=("paper", "smoke"),
+                   help="default: paper with an accelerator, smoke (CPU-sized, minutes) without")
+    p.add_argument("--epsilon", type=float, default=None, help="radius of the Wasserstein ball")
+    p.add_argument("--params", default=None, help="parameter set (1d, 2d, high, all) or comma-separated names")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="run directory (default runs/ENV-ALGO-PRESET-seedS)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.set_defaults(func=cmd_train)
+
+
+# Each entry adds one subcommand to the parser.
+COMMANDS: list[Callable] = [_add_params, _add_train]
 
 
 def build_parser() -> argparse.ArgumentParser:

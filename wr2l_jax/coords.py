@@ -36,9 +36,12 @@ class Coords:
     high: jax.Array
 
     @classmethod
-    def from_parameterization(cls, parameterization: Parameterization, scale=None) -> Coords:
-        """Coordinates relative to the parameterisation's reference; ``scale`` ``[d]`` overrides the default."""
-        reference = parameterization.reference
+    def from_parameterization(cls, parameterization: Parameterization, scale=None, reference=None) -> Coords:
+        """Coordinates relative to the parameterisation's reference, or to a validated ``reference`` ``[d]`` φ0 of
+        a run (e.g. the paper's torso density 1750); ``scale`` ``[d]`` overrides the default ``|reference|``."""
+        if reference is None:
+            reference = parameterization.reference
+        reference = parameterization.validate(np.asarray(reference, dtype=np.float64))
         if scale is None:
             scale = np.where(reference != 0.0, np.abs(reference), parameterization.high - parameterization.low)
         scale = np.asarray(scale, dtype=np.float64)

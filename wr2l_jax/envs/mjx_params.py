@@ -13,7 +13,8 @@ Quantities (see :func:`build_spec`):
   ``<j>.armature`` set a joint's; ``ground.friction`` sets the sliding friction of the foot–ground contact and
   scales every geom's sliding friction by the same factor (MuJoCo takes the larger of two geoms' frictions, so
   scaling only the floor would not bind at a foot of higher friction); ``pole.length`` (m) stretches a capsule
-  along its axis from its fixed end, its mass and inertia following at constant density.
+  along its axis away from the end nearer the body origin (the hinge), its mass and inertia following at
+  constant density.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ class GeomMass:
     """Static mass description of one capsule geom of the base model (body frame).
 
     ``radius`` and ``half_length`` define the capsule, ``pos`` ``[3]`` and ``quat`` ``[4]`` its frame in the body,
-    ``density`` its base density. ``anchor`` is the fixed end a length change stretches from (``pos - axis*half``).
+    ``density`` its base density.
     """
 
     geom_id: int
@@ -256,10 +257,12 @@ def _write_bodies(model, geoms, scale, half, bodies, pole_id):
             rot = _quat_to_mat(jnp.asarray(gm.quat))
             pos = jnp.asarray(gm.pos)
             if g == pole_id:
-                # Stretch from the fixed end (the hinge side), keeping the direction.
-                axis = rot[:, 2]
-                anchor = pos - axis * gm.half_length
-                pos = anchor + axis * half[g]
+                # Stretch away from the end nearer the body origin, where the hinge sits, keeping the direction.
+                axis = np.asarray(_quat_to_mat(jnp.asarray(gm.quat)))[:, 2]
+                ends = (gm.pos - axis * gm.half_length, gm.pos + axis * gm.half_length)
+                toward = -1.0 if np.linalg.norm(ends[0]) <= np.linalg.norm(ends[1]) else 1.0
+                anchor = ends[0] if toward < 0 else ends[1]
+                pos = jnp.asarray(anchor) - toward * jnp.asarray(axis) * half[g]
                 geom_size = geom_size.at[g, 1].set(half[g])
                 geom_pos = geom_pos.at[g].set(pos)
                 geom_rbound = geom_rbound.at[g].set(gm.radius + half[g])

@@ -1,0 +1,177 @@
+"""Typed configuration of a WR²L (or PPO-baseline) run, with per-task presets and validation.
+
+A :class:`TrainConfig` is static: it sets shapes and program structure and is closed over by the compiled
+functions. The few values a research sweep wants to ``vmap`` over (ε, seeds) are arguments of ``train`` instead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from wr2l_jax.envs import TASK_NAMES, make
+from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
+from wr2l_jax.ppo.presets import default_config
+
+ALGOS = ("wr2l", "ppo")
+PRESETS = ("paper", "smoke")
+
+
+def _check(value, name, ok, allowed):
+    if isinstance(value, bool) or not ok(value):
+        raise ValueError(f"{name} = {value!r}; allowed: {allowed}")
+
+
+
+@dataclasses.dataclass(frozen=True)
+class WR2LConfig:
+    """Phase I settings (the adversary) and the estimates it rests on.
+
+    Attributes:
+      epsilon: radius ε ≥ 0 of the average-Wasserstein ball (normalised coordinates, see :mod:`wr2l_jax.coords`).
+      sigma: Gaussian-smoothing size σ > 0 of the return gradient (relative change of φ).
+      grad_samples: J evaluations per gradient estimate (even: antithetic pairs).
+      adversary_iterations: Phase I iterations per outer iteration (warm-started from the last worst case).
+      step_sizes: candidate steps of the batched Armijo backtracking.
+      episodes: episodes per J evaluation (common random numbers across perturbations).
+      episode_steps: step cap of those episodes.
+      hessian_sigma: σ of the zero-order H0 estimate (Prop. 2).
+      hessian_samples: samples of that estimate (done once, at φ0).
+      bucket_envs, bucket_steps: the (s, a) bucket, collected once at φ0 with a uniform random policy.
+    """
+
+    epsilon: float = 0.01
+    sigma: float = 0.05
+    grad_samples: int = 16
+    adversary_iterations: int = 2
+    step_sizes: int = 4
+    episodes: int = 4
+    episode_steps: int = 1000
+    hessian_sigma: float = 0.05
+    hessian_samples: int = 4096
+    bucket_envs: int = 64
+    bucket_steps: int = 16
+
+    def __post_init__(self):
+        _check(self.epsilon, "epsilon", lambda v: math.isfinite(v) and v >= 0, "a finite float >= 0")
+        for name in ("sigma", "hessian_sigma"):
+            _check(getattr(self, name), name, lambda v: math.isfinite(v) and v > 0, "a finite float > 0")
+        for name in ("grad_samples", "hessian_samples"):
+            _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 2 and v % 2 == 0,
+                   "an even integer >= 2 (antithetic pairs)")
+        for name in ("adversary_iterations", "step_sizes", "episodes", "episode_steps", "bucket_envs",
+                     "bucket_steps"):
+            _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """One run.
+
+    Attributes:
+      env: task name (:data:`wr2l_jax.envs.TASK_NAMES`).
+      algo: ``wr2l``, or ``ppo`` (the baseline: PPO at φ0, no adversary; the same budget and seeds).
+      params: the parameters the adversary moves: a named set (``1d``, ``2d``, ``high``, ``all``) or names.
+      phi0: reference values that differ from the model's (the paper: hopper/walker torso density 1750).
+      profile: solver profile of the MJX tasks (ignored by ``cartpole``).
+      outer_iterations: Algorithm 1's outer loop length.
+      ppo_iterations: PPO iterations (Phase II) per outer iteration.
+      chunk: outer iterations per ``train_chunk`` call (the host logs and checkpoints between chunks).
+      seed: base PRNG seed.
+      ppo: PPO settings (its ``num_iterations`` is unused: the trainer sets the budget).
+      wr2l: Phase I settings.
+    """
+
+    env: str = "cartpole"
+    algo: str = "wr2l"
+    params: str | tuple[str, ...] = "1d"
+    phi0: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    profile: str = "fast"
+    outer_iterations: int = 10
+    ppo_iterations: int = 5
+    chunk: int = 1
+    seed: int = 0
+    ppo: PPOConfig = PPOConfig()
+    wr2l: WR2LConfig = WR2LConfig()
+
+    def __post_init__(self):
+        if self.env not in TASK_NAMES:
+            raise ValueError(f"env = {self.env!r}; allowed: {', '.join(TASK_NAMES)}")
+        if self.algo not in ALGOS:
+            raise ValueError(f"algo = {self.algo!r}; allowed: {', '.join(ALGOS)}")
+        for name in ("outer_iterations", "ppo_iterations", "chunk"):
+            _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
+        if self.outer_iterations % self.chunk:
+            raise ValueError(f"outer_iterations = {self.outer_iterations} is not divisible by chunk = {self.chunk}; "
+                             f"allowed: a chunk that divides it")
+        _check(self.seed, "seed", lambda v: isinstance(v, int) and v >= 0, "an integer >= 0")
+        parameterization = self.parameterization()  # raises on unknown names and sets
+        parameterization.vector(dict(self.phi0))  # raises on unknown names and out-of-bounds values
+
+    def task(self):
+        return make(self.env) if self.env.startswith("cartpole") else make(self.env, profile=self.profile)
+
+    def parameterization(self, task=None):
+        task = task or self.task()
+        return task.parameters(self.params if isinstance(self.params, str) else list(self.params))
+
+    @property
+    def env_steps_per_outer(self) -> int:
+        return self.ppo_iterations * self.ppo.static.batch_size
+
+    def to_json(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["phi0"] = dict(self.phi0)
+        out["params"] = self.params if isinstance(self.params, str) else list(self.params)
+        return out
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> TrainConfig:
+        """The inverse of :meth:`to_json` (a ``config.json`` of a run directory)."""
+        data = dict(data)
+        ppo, wr2l, params = data.pop("ppo"), data.pop("wr2l"), data.pop("params")
+        static = {k: tuple(v) if isinstance(v, list) else v for k, v in ppo["static"].items()}
+        return cls(**data, params=params if isinstance(params, str) else tuple(params),
+                   ppo=PPOConfig(PPOStatic(**static), PPOHyper(**ppo["hyper"])), wr2l=WR2LConfig(**wr2l))
+
+    def dumps(self) -> str:
+        return json.dumps(self.to_json(), indent=2, sort_keys=True)
+
+
+# Paper references: hopper and walker2d are trained around a torso density of 1750 (Figs. 3, 4).
+_PAPER_PHI0 = {"hopper": {"torso.density": 1750.0}, "walker2d": {"torso.density": 1750.0}}
+# ε of the paper's 2D experiments (Fig. 4, middle column), in its units; ours are per normalised coordinates.
+_PAPER_EPSILON = {"hopper": 0.003, "walker2d": 0.1, "halfcheetah": 0.005}
+_PAPER_PARAMS = {"inverted_pendulum": "1d", "cartpole": "1d", "cartpole_discrete": "1d"}
+
+
+def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
+    """The ``paper`` (GPU-sized) or ``smoke`` (CPU, minutes) configuration of ``env``, with field overrides.
+
+    ``paper`` takes PPO's GPU preset (many parallel worlds, :mod:`wr2l_jax.ppo.presets`) for the PPO budget and the
+    paper's reference φ0 and 2D parameter set; ``smoke`` shrinks every size so a run finishes on a laptop CPU.
+    """
+    if name not in PRESETS:
+        raise ValueError(f"preset = {name!r}; allowed: {', '.join(PRESETS)}")
+    if env not in TASK_NAMES:
+        raise ValueError(f"env = {env!r}; allowed: {', '.join(TASK_NAMES)}")
+    params = _PAPER_PARAMS.get(env, "2d")
+    if name == "paper":
+        ppo = default_config(env, "gpu")
+        ppo_iterations = 10
+        outer = max(1, ppo.static.num_iterations // ppo_iterations)
+        base = TrainConfig(env=env, params=params, phi0=_PAPER_PHI0.get(env, {}), outer_iterations=outer,
+                           ppo_iterations=ppo_iterations, chunk=1, ppo=ppo,
+                           wr2l=WR2LConfig(epsilon=_PAPER_EPSILON.get(env, 0.01)))
+    else:
+        ppo = PPOConfig(PPOStatic(num_envs=8, num_steps=32, num_minibatches=4, update_epochs=2, num_iterations=1),
+                        default_config(env, "paper").hyper)
+        base = TrainConfig(env=env, params=params, phi0=_PAPER_PHI0.get(env, {}), outer_iterations=4,
+                           ppo_iterations=2, chunk=2, ppo=ppo,
+                           wr2l=WR2LConfig(epsilon=0.01, grad_samples=4, adversary_iterations=1, step_sizes=2,
+                                           episodes=2, episode_steps=50, hessian_samples=64, bucket_envs=4,
+                                           bucket_steps=4))
+    return dataclasses.replace(base, **overrides)

@@ -1,0 +1,174 @@
+"""Algorithm 1 of the paper as pure functions: H0 once at φ0, then a ``lax.scan`` of outer iterations, each
+Phase I (the adversary moves φ inside the Wasserstein ball, θ fixed) then Phase II (PPO under the worst case).
+
+    trainer = make_train(config)
+    state = trainer.init(key)                        # bucket, H0 and its ball, fresh PPO state
+    state, metrics = trainer.train_chunk(state)      # config.chunk outer iterations; jit once, call repeatedly
+    state, metrics = trainer.train(key)              # everything fused; vmap over keys or epsilon
+
+Outer iteration ``i`` draws its randomness from ``fold_in(state.key, i)``, so a run cut into chunks (or resumed
+from a checkpoint) reaches exactly the parameters of an uninterrupted run with the same seed.
+
+The PPO worlds keep running across outer iterations: an episode that started under the previous worst case
+continues under the new one (the adversary moves φ a little each time), so long episodes are not cut short.
+With ``algo="ppo"`` Phase I is skipped and φ stays at φ0: the PPO baseline with the same budget and seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from wr2l_jax.adversary import AdversaryConfig, AdversaryState, WassersteinBall, phase_one
+from wr2l_jax.coords import Coords
+from wr2l_jax.episodes import episode_returns, return_objective
+from wr2l_jax.estimators import make_positive_definite, smoothed_hessian
+from wr2l_jax.ppo.state import TrainState
+from wr2l_jax.ppo.train import PPO, make_ppo
+from wr2l_jax.train.config import TrainConfig
+from wr2l_jax.wasserstein import collect_bucket, wasserstein_objective
+
+
+@struct.dataclass
+class TrainerState:
+    """Everything a run carries between outer iterations (a pytree of arrays: checkpointable, vmappable).
+
+    Attributes:
+      ppo: the PPO training state (policy, optimiser, running worlds).
+      x: ``[d]`` the adversary's current worst case in normalised coordinates (0 is φ0).
+      ball: the Wasserstein ball (H0 estimated at φ0, its inverse, physical bounds).
+      epsilon: ``[]`` radius ε (traced, so a sweep over ε is a ``vmap``).
+      outer: ``[]`` int32 outer iterations done.
+      key: the run's base key; outer iteration ``i`` uses ``fold_in(key, i)``.
+    """
+
+    ppo: TrainState
+    x: jax.Array
+    ball: WassersteinBall
+    epsilon: jax.Array
+    outer: jax.Array
+    key: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    """The compiled pieces of one configuration. ``init``, ``train_chunk`` and ``train`` are pure."""
+
+    config: TrainConfig
+    task: Any
+    coords: Coords
+    ppo: PPO
+    parameterization: Any
+
+    @property
+    def nominal_model(self) -> Any:
+        """The model at φ0."""
+        return self.parameterization.apply(self.task.base_model, self.coords.reference)
+
+    def model_at(self, x: jax.Array) -> Any:
+        """The model at normalised parameters ``x`` ``[d]``."""
+        return self.parameterization.apply(self.task.base_model, self.coords.to_physical(x))
+
+    @property
+    def adversary_steps_per_iteration(self) -> int:
+        """Env steps simulated by one Phase I iteration: every J evaluation (the gradient's samples, its baseline,
+        the line search's candidates and the accepted point) runs ``episodes`` whole scans of ``episode_steps``."""
+        cfg = self.config.wr2l
+        return (cfg.grad_samples + cfg.step_sizes + 2) * cfg.episodes * cfg.episode_steps
+
+    @property
+    def eval_env_steps(self) -> int:
+        """Env steps simulated per outer iteration by the return-at-φ0 metric."""
+        return self.config.wr2l.episodes * self.config.wr2l.episode_steps
+
+    def estimate_ball(self, key: jax.Array) -> tuple[WassersteinBall, jax.Array]:
+        """The ball around φ0 from the zero-order H0 of W (Prop. 2), made positive definite; and the raw H0."""
+        cfg = self.config.wr2l
+        k_bucket, k_hessian = jax.random.split(key)
+        bucket = collect_bucket(self.task, self.nominal_model, k_bucket, num_envs=cfg.bucket_envs,
+                                num_steps=cfg.bucket_steps)
+        w = wasserstein_objective(self.task, self.parameterization, self.coords, bucket)
+        h0 = smoothed_hessian(w, jnp.zeros(self.parameterization.size), k_hessian, sigma=cfg.hessian_sigma,
+                              num_samples=cfg.hessian_samples)
+        return WassersteinBall.from_coords(make_positive_definite(h0), self.coords), h0
+
+    def init(self, key: jax.Array, epsilon: jax.Array | float | None = None) -> TrainerState:
+        k_ball, k_ppo, k_run = jax.random.split(key, 3)
+        if self.config.algo == "wr2l":
+            ball, _ = self.estimate_ball(k_ball)
+        else:
+            d = self.parameterization.size
+            ball = WassersteinBall(center=jnp.zeros(d), hessian=jnp.eye(d), hessian_inv=jnp.eye(d),
+                                   low=self.coords.x_low, high=self.coords.x_high)
+        eps = self.config.wr2l.epsilon if epsilon is None else epsilon
+        return TrainerState(ppo=self.ppo.init(k_ppo, self.nominal_model), x=jnp.zeros(self.parameterization.size),
+                            ball=ball, epsilon=jnp.asarray(eps, jnp.float32), outer=jnp.zeros((), jnp.int32),
+                            key=k_run)
+
+    def _objective(self, ppo_state: TrainState):
+        cfg = self.config.wr2l
+        return return_objective(self.task, self.parameterization, self.coords, self.ppo.act_fn(ppo_state, False),
+                                num_episodes=cfg.episodes, max_steps=cfg.episode_steps)
+
+    def _phase_one(self, state: TrainerState, key: jax.Array) -> AdversaryState:
+        cfg = self.config.wr2l
+        adversary = AdversaryConfig(epsilon=state.epsilon, sigma=cfg.sigma, num_samples=cfg.grad_samples,
+                                    max_iterations=cfg.adversary_iterations, num_step_sizes=cfg.step_sizes)
+        return phase_one(self._objective(state.ppo), state.ball, state.x, key, adversary)
+
+    def outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
+        """Phase I then Phase II; metrics are ``[]`` scalars of this iteration (see ``docs/api.md``)."""
+        k_adv, k_ppo, k_eval = jax.random.split(jax.random.fold_in(state.key, state.outer), 3)
+        if self.config.algo == "wr2l":
+            adversary = self._phase_one(state, k_adv)
+            x, worst_return = adversary.x, adversary.objective
+            adv_metrics = {"adversary_grad_norm": adversary.grad_norm, "adversary_step": adversary.step_size,
+                           "adversary_env_steps": adversary.iteration * self.adversary_steps_per_iteration}
+        else:
+            x, worst_return, adv_metrics = state.x, jnp.asarray(jnp.nan), {}
+        ppo_state, ppo_metrics = self.ppo.run(state.ppo, self.model_at(x), k_ppo, self.config.ppo_iterations)
+        cfg = self.config.wr2l
+        nominal = jnp.mean(episode_returns(self.task, self.nominal_model, self.ppo.act_fn(ppo_state, False), k_eval,
+                                           num_episodes=cfg.episodes, max_steps=cfg.episode_steps))
+        last = jax.tree.map(lambda v: v[-1], ppo_metrics)
+        metrics = {
+            "outer": state.outer + 1,
+            "return_nominal": nominal,
+            "return_worst": worst_return,
+            "wasserstein": state.ball.quadratic_distance(x),
+            "phi_distance": jnp.linalg.norm(x),
+            "phi": self.coords.to_physical(x),
+            "entropy": last["entropy"],
+            "episode_return": jnp.nanmean(ppo_metrics["episode_return"]),
+            "policy_loss": last["policy_loss"],
+            "value_loss": last["value_loss"],
+            "env_steps": ppo_state.env_steps,
+            "stopped": ppo_state.stopped,
+            **adv_metrics,
+        }
+        new = state.replace(ppo=ppo_state, x=x, outer=state.outer + 1)
+        return new, metrics
+
+    def train_chunk(self, state: TrainerState) -> tuple[TrainerState, dict]:
+        """``config.chunk`` outer iterations as a ``lax.scan``; metrics stacked to ``[chunk]``."""
+        return jax.lax.scan(lambda s, _: self.outer_iteration(s), state, None, length=self.config.chunk)
+
+    def train(self, key: jax.Array, epsilon: jax.Array | float | None = None) -> tuple[TrainerState, dict]:
+        """The whole run fused: ``init`` then ``config.outer_iterations`` outer iterations; metrics ``[outer]``."""
+        state = self.init(key, epsilon)
+        return jax.lax.scan(lambda s, _: self.outer_iteration(s), state, None, length=self.config.outer_iterations)
+
+
+def make_train(config: TrainConfig) -> Trainer:
+    """The :class:`Trainer` of ``config``; ``jax.jit(trainer.train)`` is the fused research entry point."""
+    task = config.task()
+    parameterization = config.parameterization(task)
+    coords = Coords.from_parameterization(parameterization, reference=parameterization.vector(dict(config.phi0)))
+    return Trainer(config=config, task=task, coords=coords, ppo=make_ppo(config.ppo, task),
+                   parameterization=parameterization)
+
+
