@@ -65,15 +65,11 @@ def capsule_unit_inertia(radius, half_length):
     return jnp.stack([across, across, along])
 
 
-def _quat_to_mat(q):
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    return jnp.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+def _quat_to_mat(q) -> np.ndarray:
+    """``[3, 3]`` rotation of a static unit quaternion (w, x, y, z), computed on the host."""
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(q, dtype=np.float64))
+    return mat.reshape(3, 3)
 
 
 def _mat_to_quat(r):
@@ -254,11 +250,11 @@ def _write_bodies(model, geoms, scale, half, bodies, pole_id):
         parts = []
         for g in ids:
             gm = geoms[g]
-            rot = _quat_to_mat(jnp.asarray(gm.quat))
+            rot = _quat_to_mat(gm.quat)
             pos = jnp.asarray(gm.pos)
             if g == pole_id:
                 # Stretch away from the end nearer the body origin, where the hinge sits, keeping the direction.
-                axis = np.asarray(_quat_to_mat(jnp.asarray(gm.quat)))[:, 2]
+                axis = rot[:, 2]
                 ends = (gm.pos - axis * gm.half_length, gm.pos + axis * gm.half_length)
                 toward = -1.0 if np.linalg.norm(ends[0]) <= np.linalg.norm(ends[1]) else 1.0
                 anchor = ends[0] if toward < 0 else ends[1]
@@ -267,7 +263,7 @@ def _write_bodies(model, geoms, scale, half, bodies, pole_id):
                 geom_pos = geom_pos.at[g].set(pos)
                 geom_rbound = geom_rbound.at[g].set(gm.radius + half[g])
             rho = gm.density * scale[g]
-            parts.append((rho * capsule_volume(gm.radius, half[g]), pos, rot,
+            parts.append((rho * capsule_volume(gm.radius, half[g]), pos, jnp.asarray(rot),
                           rho * capsule_unit_inertia(gm.radius, half[g])))
         total = sum(p[0] for p in parts)
         com = sum(p[0] * p[1] for p in parts) / total

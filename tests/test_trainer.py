@@ -1,0 +1,148 @@
+"""The WR²L trainer end to end on CPU-sized configurations: files, determinism, resume after kill -9, errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import chex
+import jax
+import numpy as np
+import orbax.checkpoint as ocp
+import pytest
+
+from wr2l_jax.train.config import TrainConfig, WR2LConfig, preset
+from wr2l_jax.train.run import train_run
+from wr2l_jax.train.trainer import make_train
+
+CARTPOLE = preset("cartpole", "smoke", outer_iterations=6, chunk=1)
+
+
+def _final_state(run_dir: str, trainer):
+    manager = ocp.CheckpointManager(os.path.join(run_dir, "checkpoints"))
+    template = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    return manager.restore(manager.latest_step(), args=ocp.args.StandardRestore(template))
+
+
+@pytest.fixture(scope="module")
+def cartpole_run(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("runs") / "cartpole")
+    return out, train_run(CARTPOLE, out, progress=False)
+
+
+def test_cartpole_run_writes_its_directory(cartpole_run):
+    out, summary = cartpole_run
+    for name in ("config.json", "metrics.jsonl", "summary.json", "curves.png", "phi.png", "tb", "checkpoints"):
+        assert os.path.exists(os.path.join(out, name)), name
+    with open(os.path.join(out, "metrics.jsonl")) as f:
+        rows = [json.loads(line) for line in f]
+    assert [r["outer"] for r in rows] == list(range(1, 7))
+    assert summary["env_steps"] == 6 * CARTPOLE.env_steps_per_outer
+    assert set(summary["worst_case_phi"]) == {"pole.length"}
+    # The worst case stays inside the ball (second-order model, with the adversary's tolerance).
+    assert all(r["wasserstein"] <= CARTPOLE.wr2l.epsilon * (1 + 1e-4) + 1e-7 for r in rows)
+    with open(os.path.join(out, "config.json")) as f:
+        assert TrainConfig.from_json(json.load(f)) == CARTPOLE
+
+
+def test_chunk_does_not_retrace_and_seed_is_deterministic():
+    trainer = make_train(dataclasses.replace(CARTPOLE, chunk=2))
+    chunk = jax.jit(chex.assert_max_traces(trainer.train_chunk, n=1))
+    chex.clear_trace_counter()
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(3))
+    runs = []
+    for _ in range(2):
+        s = state
+        for _ in range(3):
+            s, _ = chunk(s)
+        runs.append(s)
+    chex.assert_trees_all_equal(runs[0].ppo.params, runs[1].ppo.params)
+    np.testing.assert_array_equal(runs[0].x, runs[1].x)
+
+
+def test_fused_train_equals_chunks_and_vmaps_over_epsilon():
+    config = dataclasses.replace(CARTPOLE, outer_iterations=2, chunk=1)
+    trainer = make_train(config)
+    fused, _ = jax.jit(trainer.train)(jax.random.PRNGKey(0))
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    chunk = jax.jit(trainer.train_chunk)
+    state, _ = chunk(state)
+    state, _ = chunk(state)
+    chex.assert_trees_all_close(fused.ppo.params, state.ppo.params, rtol=1e-5, atol=1e-6)
+    states, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(None, 0)))(jax.random.PRNGKey(0),
+                                                                          np.array([0.0, 0.05], np.float32))
+    assert metrics["wasserstein"].shape == (2, 2)
+    np.testing.assert_allclose(metrics["phi_distance"][0], 0.0, atol=1e-6)  # ε = 0 pins φ at φ0
+
+
+_KILLER = textwrap.dedent(
+    """
+    import os, signal, sys
+    import orbax.checkpoint as ocp
+    from wr2l_jax.train.config import preset
+    from wr2l_jax.train.run import train_run
+    save = ocp.CheckpointManager.save
+    def save_then_die(self, step, *args, **kwargs):
+        out = save(self, step, *args, **kwargs)
+        self.wait_until_finished()
+        if step == 3:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return out
+    ocp.CheckpointManager.save = save_then_die
+    train_run(preset("cartpole", "smoke", outer_iterations=6, chunk=1), sys.argv[1], progress=False)
+    """
+)
+
+
+def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path):
+    out = str(tmp_path / "killed")
+    proc = subprocess.run([sys.executable, "-c", _KILLER, out], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+    assert not os.path.exists(os.path.join(out, "summary.json"))
+    summary = train_run(CARTPOLE, out, resume=True, progress=False)
+    assert summary["outer_iterations"] == 6
+    trainer = make_train(CARTPOLE)
+    resumed, uninterrupted = _final_state(out, trainer), _final_state(cartpole_run[0], trainer)
+    chex.assert_trees_all_equal(resumed.ppo.params, uninterrupted.ppo.params)
+    np.testing.assert_array_equal(resumed.x, uninterrupted.x)
+    with open(os.path.join(out, "metrics.jsonl")) as f:
+        assert [json.loads(line)["outer"] for line in f] == list(range(1, 7))
+
+
+def test_hopper_smoke_runs():
+    config = preset("hopper", "smoke", outer_iterations=1, chunk=1)
+    trainer = make_train(config)
+    state, metrics = jax.jit(trainer.train_chunk)(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
+    assert np.isfinite(metrics["return_nominal"]).all() and np.isfinite(metrics["entropy"]).all()
+    assert metrics["phi"].shape == (1, 2)
+    assert float(metrics["wasserstein"][0]) <= config.wr2l.epsilon * (1 + 1e-4) + 1e-7
+    np.testing.assert_allclose(trainer.coords.reference, [1750.0, 2.0])  # the paper's φ0
+
+
+@pytest.mark.parametrize(
+    "make,match",
+    [
+        (lambda: WR2LConfig(epsilon=-0.1), r"epsilon = -0.1; allowed: a finite float >= 0"),
+        (lambda: WR2LConfig(sigma=0.0), r"sigma = 0.0; allowed: a finite float > 0"),
+        (lambda: WR2LConfig(grad_samples=3), r"grad_samples = 3; allowed: an even integer"),
+        (lambda: preset("cartpole", "smoke", outer_iterations=5, chunk=2), "not divisible by chunk"),
+        (lambda: preset("hopper", "smoke", params=("torso.density", "tail.density")), "unknown parameter 'tail"),
+        (lambda: preset("hopper", "smoke", params="3d"), "unknown parameter set '3d'"),
+        (lambda: preset("hopper", "smoke", phi0={"torso.density": -1.0}), "outside its physical bounds"),
+        (lambda: preset("hopper", "turbo"), "preset = 'turbo'; allowed: paper, smoke"),
+        (lambda: preset("hopper", "smoke", algo="sac"), "algo = 'sac'; allowed: wr2l, ppo"),
+        (lambda: preset("humanoid", "smoke"), "env = 'humanoid'"),
+    ],
+)
+def test_config_errors(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_existing_run_needs_resume(cartpole_run):
+    with pytest.raises(ValueError, match="already holds a run; pass --resume"):
+        train_run(CARTPOLE, cartpole_run[0], progress=False)
