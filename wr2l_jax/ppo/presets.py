@@ -12,10 +12,13 @@ Two scales per task:
   scaling, small entropy bonus). These are starting points for the GPU benchmarks of issue 3, not yet tuned
   values: tune them there and record the outcome in ``docs/benchmarks.md``.
 
-``cartpole`` / ``cartpole_discrete`` (both scales the same): CleanRL's CartPole settings (4 worlds × 128 steps,
-4 epochs, 4 minibatches, γ 0.99, λ 0.95, clip 0.2, value clipping, lr annealing) with 8 worlds, no entropy bonus, a
-larger learning rate (3e-3, measured here: reaches a return of 500 in ~150k steps on the CPU, where 2.5e-4 needs
-~500k) and the paper's network.
+``cartpole`` / ``cartpole_discrete`` (both scales the same): CleanRL's CartPole settings (γ 0.99, λ 0.95, clip 0.2,
+value clipping, lr annealing, the paper's network) changed for speed after a sweep on this package (8 seeds each,
+greedy return over 16 episodes): 16 worlds × 64 steps, 8 epochs of 8 minibatches, lr 1e-3, no entropy bonus, 200
+iterations (~205k steps). It reached ≥ 486 of 500 on 8/8 seeds for ``cartpole_discrete``; CleanRL's own setting
+(4 × 128, 4 epochs, lr 2.5e-4) was still near 300 at 100k steps, and lr 3e-3 or 300 iterations were less reliable
+(greedy returns of some seeds fell back late). The continuous ``cartpole`` is less reliable with it (6/8 seeds at
+500 for 4 epochs of 4 minibatches).
 """
 
 from __future__ import annotations
@@ -27,8 +30,8 @@ from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
 SCALES = ("paper", "gpu")
 
 _CARTPOLE = PPOConfig(
-    PPOStatic(num_envs=8, num_steps=128, num_minibatches=4, update_epochs=4, num_iterations=150, anneal_lr=True),
-    PPOHyper(learning_rate=3e-3, ent_coef=0.0),
+    PPOStatic(num_envs=16, num_steps=64, num_minibatches=8, update_epochs=8, num_iterations=200, anneal_lr=True),
+    PPOHyper(learning_rate=1e-3, ent_coef=0.0),
 )
 
 # Gymnasium-scale MuJoCo tasks at the paper's scale: 8 worlds x 1,024 steps = 8,192 transitions per update.

@@ -122,7 +122,7 @@ def make_ppo_update(networks: ActorCritic, static: PPOStatic) -> UpdateFn:
             grads, terms = grad_fn(carry.params, mb, carry.obs_stats, hyper)
             updates, opt_state = optimizer.update(grads, carry.opt_state, carry.params)
             params = optax.apply_updates(carry.params, jax.tree.map(lambda u: -step_size * u, updates))
-            return carry.replace(params=params, opt_state=opt_state), (terms, optax.global_norm(grads))
+            return carry.replace(params=params, opt_state=opt_state), (terms, optax.tree.norm(grads))
 
         def epoch(carry: TrainState, epoch_key: jax.Array):
             order = jax.random.permutation(epoch_key, static.batch_size)
