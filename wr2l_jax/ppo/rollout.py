@@ -4,7 +4,8 @@ The model is an argument, never a constant: ``model_axes=None`` runs every world
 ``model_axes=0`` expects a batched model with one φ per world along axis 0, e.g.
 ``vmap(params.apply, in_axes=(None, 0))(task.base_model, phis)`` (any ``vmap`` ``in_axes`` pytree works).
 
-Auto-reset: a world whose step ends its episode is restarted with a fresh reset key within the same step. The
+Auto-reset: a world whose step ends its episode is restarted within the same step, from a reset state drawn
+for it at the start of the rollout. The
 transition keeps the true successor: ``next_value`` is the critic at the terminal observation (before the reset),
 so truncated episodes bootstrap correctly; the observation the next step acts on is the reset one.
 """
@@ -135,10 +136,9 @@ class Rollout:
             episode_length=jnp.zeros((self.num_envs,), jnp.int32),
         )
 
-    def _step_world(self, model: Any, state: EnvState, action: jax.Array, key: jax.Array):
-        """One world: ``(stepped, carried)``, the step's outcome and the state to continue from (reset if done)."""
+    def _step_world(self, model: Any, state: EnvState, action: jax.Array, fresh: EnvState):
+        """One world: ``(stepped, carried)``, the step's outcome and the state to continue from (``fresh`` if done)."""
         stepped = self.task.step(model, state, action)
-        fresh = self.task.reset(model, key)
         done = stepped.done > 0
         carried = stepped.replace(
             physics=_tree_where(done, fresh.physics, stepped.physics),
@@ -156,11 +156,15 @@ class Rollout:
         """``num_steps`` steps of every world under ``model``; returns the new state, ``[T, B]`` transitions and
         the statistics of the episodes that ended."""
         step_worlds = jax.vmap(self._step_world, in_axes=(self.model_axes, 0, 0, 0))
+        # One reset state per world is drawn per rollout rather than per step: an MJX reset costs a full
+        # mjx.forward, which per step would add a fifth to a frame-skip-4 step. A world that ends twice within
+        # one rollout (T steps, far shorter than a trained episode) restarts from the same state twice.
+        k_fresh, key = jax.random.split(key)
+        fresh = reset_worlds(self.task, model, jax.random.split(k_fresh, self.num_envs), self.model_axes)
 
         def one_step(carry: RolloutState, step_key: jax.Array):
-            k_policy, k_reset = jax.random.split(step_key)
-            out = policy(carry.env.obs, k_policy)
-            stepped, env = step_worlds(model, carry.env, out.env_action, jax.random.split(k_reset, self.num_envs))
+            out = policy(carry.env.obs, step_key)
+            stepped, env = step_worlds(model, carry.env, out.env_action, fresh)
             episode_return = carry.episode_return + stepped.reward
             episode_length = carry.episode_length + 1
             done = stepped.done
