@@ -10,6 +10,7 @@ import sys
 from collections.abc import Callable
 
 from wr2l_jax.envs import TASK_NAMES, make
+from wr2l_jax.eval_cli import add_eval
 
 
 def _params_rows(task, set_name: str | None) -> list[dict]:
@@ -92,7 +93,7 @@ def _add_train(sub) -> None:
 
 
 # Each entry adds one subcommand to the parser.
-COMMANDS: list[Callable] = [_add_params, _add_train]
+COMMANDS: list[Callable] = [_add_params, _add_train, add_eval]
 
 
 def build_parser() -> argparse.ArgumentParser:

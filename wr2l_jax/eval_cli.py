@@ -1,0 +1,100 @@
+"""``wr2l eval RUN_DIR [RUN_DIR ...]``: robustness of trained policies on test systems (see :func:`add_eval`).
+
+Exactly one source of test systems: ``--sweep NAME=LO:HI:N`` (repeatable: several make their full grid),
+``--grid FILE.json`` (a list of ``{name: value}``; unnamed parameters at the run's φ0), or ``--random N`` with
+``--set SET --scale S`` (each coordinate of SET uniform within ±S relative around φ0, clipped to its bounds).
+Writes ``eval.json``, ``eval.csv`` and ``eval.png`` (formats: :mod:`wr2l_jax.evaluation.report`) into ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import os
+import time
+
+
+def _systems_builder(args: argparse.Namespace):
+    """``build(task, phi0) -> TestSystems`` for the one source of systems the arguments name."""
+    from wr2l_jax.evaluation import grid_systems, parse_sweep, sweep_systems
+
+    given = [flag for flag, value in (("--sweep", args.sweep), ("--grid", args.grid), ("--random", args.random))
+             if value is not None]
+    if len(given) != 1:
+        raise ValueError(f"give exactly one of --sweep, --grid, --random (got {', '.join(given) or 'none'})")
+    if args.random is None and (args.set is not None or args.scale is not None):
+        raise ValueError("--set and --scale go with --random N")
+    if args.sweep is not None:
+        sweeps = [parse_sweep(s) for s in args.sweep]
+        return lambda task, phi0: sweep_systems(task, sweeps, phi0)
+    if args.grid is not None:
+        try:
+            with open(args.grid) as f:
+                entries = json.load(f)
+        except (OSError, json.JSONDecodeError) as err:
+            raise ValueError(f"--grid {args.grid}: {err}") from None
+        return lambda task, phi0: grid_systems(task, entries, phi0)
+    set_name = args.set or "high"
+    if "," in set_name:
+        set_name = set_name.split(",")
+    scale = 0.5 if args.scale is None else args.scale
+    return functools.partial(_random, args.random, set_name, scale, args.systems_seed)
+
+
+def _random(num, set_name, scale, seed, task, phi0):
+    from wr2l_jax.evaluation import random_systems
+
+    return random_systems(task, num, set_name, scale, seed, phi0)
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    import jax
+
+    from wr2l_jax.evaluation.report import plot_systems, series_of, write_csv, write_json
+    from wr2l_jax.evaluation.runs import evaluate_runs, load_run
+
+    build = _systems_builder(args)
+    for name in ("episodes", "max_steps"):
+        if getattr(args, name) < 1:
+            raise ValueError(f"--{name.replace('_', '-')} = {getattr(args, name)}; allowed: an integer >= 1")
+    runs = [load_run(path) for path in args.runs]
+    out = args.out or os.path.join(args.runs[0], "eval")
+    os.makedirs(out, exist_ok=True)
+    t0 = time.perf_counter()
+    evaluations = evaluate_runs(runs, build, jax.random.PRNGKey(args.seed), episodes=args.episodes,
+                                max_steps=args.max_steps, chunk_size=args.chunk_size, progress=True)
+    wall = time.perf_counter() - t0
+    env = runs[0].config.env
+    write_json(os.path.join(out, "eval.json"), evaluations, env=env, episodes=args.episodes, max_steps=args.max_steps)
+    write_csv(os.path.join(out, "eval.csv"), evaluations)
+    plot_systems(os.path.join(out, "eval.png"), evaluations[0].systems, series_of(evaluations),
+                 title=f"{env}: {evaluations[0].systems.kind} of {', '.join(evaluations[0].systems.named)}")
+    for e in evaluations:
+        s = e.to_json()["summary"]
+        print(f"{e.meta['label']}: at φ0 {s['nominal']:.1f}  mean {s['mean']:.1f}  worst {s['worst']:.1f}  "
+              f"CVaR10 {s['cvar10']:.1f}  ({s['num_systems']} systems × {s['episodes']} episodes)")
+    print(f"wrote {out}/eval.json, eval.csv, eval.png in {wall:.1f} s (compile included)")
+    return 0
+
+
+def add_eval(sub) -> None:
+    """Register ``wr2l eval`` on the subparsers ``sub``."""
+    p = sub.add_parser("eval", help="evaluate trained runs on swept, listed or random test systems",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories of `wr2l train` (one task)")
+    p.add_argument("--sweep", action="append", default=None, metavar="NAME=LO:HI:N",
+                   help="N evenly spaced values of a parameter from LO to HI; repeat for a full grid")
+    p.add_argument("--grid", default=None, metavar="FILE.json", help='JSON list of systems [{"name": value}, ...]')
+    p.add_argument("--random", type=int, default=None, metavar="N", help="N random systems around φ0")
+    p.add_argument("--set", default=None, help="parameters --random varies: a named set or comma-separated names "
+                                               "(default high)")
+    p.add_argument("--scale", type=float, default=None,
+                   help="--random half-width relative to φ0: φ0·(1 + S·U[-1, 1]) per coordinate (default 0.5)")
+    p.add_argument("--systems-seed", type=int, default=0, help="seed of the --random draw")
+    p.add_argument("--episodes", type=int, default=20, help="episodes per system (default 20)")
+    p.add_argument("--max-steps", type=int, default=1000, help="step cap of an episode (default 1000)")
+    p.add_argument("--chunk-size", type=int, default=None, help="systems per compiled chunk (default: ~8k worlds)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episodes' resets (common to every system)")
+    p.add_argument("--out", default=None, help="output directory (default RUN_DIR/eval of the first run)")
+    p.set_defaults(func=cmd_eval)

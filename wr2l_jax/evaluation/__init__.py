@@ -1,0 +1,31 @@
+"""Robustness evaluation: returns of a policy on many test systems, their summary, and the files ``wr2l eval``
+writes. See :mod:`~wr2l_jax.evaluation.systems` (which systems), :mod:`~wr2l_jax.evaluation.core` (the batched
+returns), :mod:`~wr2l_jax.evaluation.runs` (policies from run directories), :mod:`~wr2l_jax.evaluation.report`.
+"""
+
+from wr2l_jax.evaluation.core import EvalResult, Evaluator, evaluate, summarize
+from wr2l_jax.evaluation.runs import LoadedRun, deterministic_act, load_run
+from wr2l_jax.evaluation.systems import (
+    Sweep,
+    TestSystems,
+    grid_systems,
+    parse_sweep,
+    random_systems,
+    sweep_systems,
+)
+
+__all__ = [
+    "EvalResult",
+    "Evaluator",
+    "LoadedRun",
+    "Sweep",
+    "TestSystems",
+    "deterministic_act",
+    "evaluate",
+    "grid_systems",
+    "load_run",
+    "parse_sweep",
+    "random_systems",
+    "summarize",
+    "sweep_systems",
+]

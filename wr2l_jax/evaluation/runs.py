@@ -1,0 +1,115 @@
+"""A trained policy read back from a run directory of ``wr2l train`` (config.json + latest checkpoint).
+
+Runs whose PPO architecture matches share one :class:`~wr2l_jax.evaluation.core.Evaluator`: the policy is
+``(act, params)`` with the restored PPO state as ``params``, so seeds and algorithms compile once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import orbax.checkpoint as ocp
+
+from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
+from wr2l_jax.evaluation.systems import TestSystems
+from wr2l_jax.ppo.state import TrainState
+from wr2l_jax.ppo.train import PPO
+from wr2l_jax.train.config import TrainConfig
+from wr2l_jax.train.trainer import make_train
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadedRun:
+    """One run: its config, PPO (networks), restored PPO state and a label for plots (``algo ε seed``)."""
+
+    path: str
+    config: TrainConfig
+    ppo: PPO
+    state: TrainState
+    label: str
+
+    @property
+    def phi0(self) -> dict[str, float]:
+        """The run's reference overrides (unnamed parameters of a test system take these values)."""
+        return dict(self.config.phi0)
+
+    def policy_fn(self):
+        """Deterministic ``(obs [obs_size], key) -> action``: the mode of the policy."""
+        return self.ppo.act_fn(self.state, deterministic=True)
+
+
+def deterministic_act(ppo: PPO):
+    """``(ppo_state, obs, key) -> action``: the policy's mode, with the state as an argument (see module doc)."""
+    return lambda state, obs, key: ppo.act_fn(state, deterministic=True)(obs, key)
+
+
+def run_label(config: TrainConfig) -> str:
+    eps = f" ε={config.wr2l.epsilon:g}" if config.algo == "wr2l" else ""
+    return f"{config.algo}{eps} seed {config.seed}"
+
+
+def load_run(path: str) -> LoadedRun:
+    """Read ``config.json`` and restore the latest checkpoint's PPO state from the run directory ``path``."""
+    config_path = os.path.join(path, "config.json")
+    if not os.path.exists(config_path):
+        raise ValueError(f"{path} is not a run directory: no config.json (make one with `wr2l train --out DIR`)")
+    with open(config_path) as f:
+        config = TrainConfig.from_json(json.load(f))
+    manager = ocp.CheckpointManager(os.path.abspath(os.path.join(path, "checkpoints")))
+    step = manager.latest_step()
+    if step is None:
+        raise ValueError(f"{path} has no checkpoint yet; allowed: a run directory with at least one saved chunk")
+    trainer = make_train(config)
+    # An abstract template (shapes only): building a real TrainerState would estimate H0 for nothing.
+    template = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
+    state: Any = manager.restore(step, args=ocp.args.StandardRestore(template))
+    return LoadedRun(path=path, config=config, ppo=trainer.ppo, state=state.ppo, label=run_label(config))
+
+
+class RunEvaluation(NamedTuple):
+    """One run's returns on its test systems; ``meta`` is ``{run, label, algo, seed, epsilon, phi0}``."""
+
+    meta: dict[str, Any]
+    systems: TestSystems
+    result: EvalResult
+
+    def to_json(self) -> dict[str, Any]:
+        mean, std = self.result.mean, self.result.std
+        rows = [{"params": self.systems.params(i), "mean": float(mean[i]), "std": float(std[i])}
+                for i in range(len(self.systems))]
+        return {**self.meta, "systems": rows, "summary": summarize(self.result)}
+
+
+def run_meta(run: LoadedRun) -> dict[str, Any]:
+    c = run.config
+    return {"run": os.path.abspath(run.path), "label": run.label, "algo": c.algo, "seed": c.seed,
+            "epsilon": c.wr2l.epsilon if c.algo == "wr2l" else None, "params": c.params if isinstance(c.params, str)
+            else list(c.params), "phi0": run.phi0}
+
+
+def evaluate_runs(
+    runs: Sequence[LoadedRun], build: Callable[[Any, dict[str, float]], TestSystems], key: jax.Array, *,
+    episodes: int, max_steps: int, chunk_size: int | None = None, progress: bool = False,
+) -> list[RunEvaluation]:
+    """Each run on ``build(task, run.phi0)``, all with ``key``; runs of one env, solver profile and network shape
+    (and so the same systems' parameterisation) share one compiled :class:`Evaluator`."""
+    envs = sorted({r.config.env for r in runs})
+    if len(envs) > 1:
+        raise ValueError(f"runs of different tasks {envs} cannot be evaluated together; allowed: runs of one task")
+    evaluators: dict[tuple, Evaluator] = {}
+    out = []
+    for run in runs:
+        systems = build(run.ppo.task, run.phi0)
+        cache_key = (run.config.profile, run.config.ppo.static, systems.parameterization.names)
+        if cache_key not in evaluators:
+            evaluators[cache_key] = Evaluator(run.ppo.task, systems.parameterization, deterministic_act(run.ppo),
+                                              episodes, max_steps)
+        result = evaluators[cache_key](run.state, systems.phis, systems.reference, key, chunk_size=chunk_size,
+                                       progress=progress, desc=run.label)
+        out.append(RunEvaluation(run_meta(run), systems, result))
+    return out
