@@ -183,6 +183,6 @@ def test_discrete_cartpole_learns_to_near_its_maximum(task):
     evaluate = jax.jit(lambda state, key: ppo.evaluate(state, task.base_model, key, num_episodes=16))
     for seed in range(2):
         state, metrics = train(jax.random.key(seed), task.base_model)
-        mean_return = float(evaluate(state, jax.random.key(100 + seed)).returns.mean())
+        mean_return = float(evaluate(state, jax.random.key(100 + seed)).mean())
         assert mean_return >= 450, (seed, mean_return)
         assert np.nanmax(np.asarray(metrics["episode_return"])) >= 450

@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from wr2l_jax.envs.base import Task
+from wr2l_jax.episodes import episode_returns
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper
-from wr2l_jax.ppo.evaluate import EvalResult, evaluate_policy
 from wr2l_jax.ppo.networks import ActorCritic, make_actor_critic
 from wr2l_jax.ppo.normalization import init_stats, update_stats
 from wr2l_jax.ppo.rollout import PolicyFn, PolicyStep, Rollout, Transition, ValueFn
@@ -150,11 +150,12 @@ class PPO:
 
     def evaluate(
         self, state: TrainState, model: Any, key: jax.Array, num_episodes: int, deterministic: bool = True
-    ) -> EvalResult:
-        """Whole episodes of the current policy under ``model`` (``model_axes`` as the rollout's)."""
-        return evaluate_policy(
-            self.task, self.act_fn(state, deterministic), model, key, num_episodes, self.rollout.model_axes
-        )
+    ) -> jax.Array:
+        """``[num_episodes]`` undiscounted returns of whole episodes (at most ``task.max_steps`` steps) of the
+        current policy under one ``model``; :func:`wr2l_jax.episodes.episode_returns`. Many models at once:
+        :mod:`wr2l_jax.evaluation`."""
+        return episode_returns(self.task, model, self.act_fn(state, deterministic), key, num_episodes=num_episodes,
+                               max_steps=self.task.max_steps)
 
 
 def make_ppo(config: PPOConfig, task: Task, model_axes: Any = None) -> PPO:
