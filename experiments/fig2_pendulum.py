@@ -1,0 +1,43 @@
+"""Fig. 2 of the paper: return against pole length 0.3–3.0, WR²L vs PPO trained at the reference pole.
+
+    python experiments/fig2_pendulum.py --preset smoke            # CPU check, ~2 minutes, output in a temp dir
+    python experiments/fig2_pendulum.py --preset paper --env inverted_pendulum   # GPU: docs/results/fig2_*
+
+The paper calls the task "CartPole" but names it InvertedPendulum in its Table 1 and uses the MuJoCo benchmarks
+of OpenAI Gym, so ``inverted_pendulum`` (MJX, Gymnasium's InvertedPendulum-v5, pole length 0.6 m) is the faithful
+choice for the paper run; ``cartpole`` (the classic pure-JAX cart-pole, pole length 1.0 m, 500 steps at most) is
+the fast stand-in and the smoke default. Both train on the ``1d`` set (pole length) around their own reference.
+"""
+
+from __future__ import annotations
+
+import os
+
+from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, write_markdown
+
+from wr2l_jax.evaluation.report import plot_systems
+from wr2l_jax.evaluation.systems import Sweep, sweep_systems
+
+
+def main() -> None:
+    p = parser(__doc__, smoke_seeds=2)
+    p.add_argument("--env", choices=("cartpole", "inverted_pendulum"), default=None,
+                   help="default inverted_pendulum for paper, cartpole for smoke")
+    args = p.parse_args()
+    s = setup(args, smoke_seeds=2)
+    env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
+    groups = {algo: [ensure_run(s, env, algo, seed, params="1d") for seed in s.seeds] for algo in ("wr2l", "ppo")}
+    sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
+    results = evaluate_groups(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s)
+    systems = next(iter(results.values()))[0].systems
+    plot = plot_systems(os.path.join(s.out, f"fig2_{env}_pole_length.png"), systems,
+                        [seed_series(k, v) for k, v in results.items()], title=f"{env}: pole length")
+    notes = (f"{env}, preset `{s.preset}`, pole length {sweep.low}–{sweep.high} m ({sweep.num} systems), "
+             f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+             f"Mean ± std over seeds. Plot: `{os.path.basename(plot)}`.")
+    write_markdown(os.path.join(s.out, f"fig2_{env}.md"), "Fig. 2: pole length", notes,
+                   [(f"{env} pole length sweep", table_rows(results))])
+
+
+if __name__ == "__main__":
+    main()

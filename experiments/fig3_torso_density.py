@@ -1,0 +1,45 @@
+"""Fig. 3 of the paper: hopper and walker2d return against torso density 500–3000 (reference φ0 = 1750).
+
+    python experiments/fig3_torso_density.py --preset smoke       # CPU check: hopper, 1 seed, temp dir
+    python experiments/fig3_torso_density.py --preset paper       # GPU: both tasks, 3 seeds, docs/results/fig3_*
+
+WR²L and PPO train on the ``1d`` set (torso density) around the paper's φ0 of 1750 kg/m³ (the trainer presets'
+``phi0``); the other parameters stay at Gymnasium's values during training and test. The paper's PPO₂ (PPO
+trained at 3000) is not reproduced here.
+"""
+
+from __future__ import annotations
+
+import os
+
+from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, write_markdown
+
+from wr2l_jax.evaluation.report import plot_systems
+from wr2l_jax.evaluation.systems import Sweep, sweep_systems
+
+ENVS = ("hopper", "walker2d")
+
+
+def main() -> None:
+    p = parser(__doc__)
+    p.add_argument("--envs", nargs="+", choices=ENVS, default=None, help="default both for paper, hopper for smoke")
+    args = p.parse_args()
+    s = setup(args)
+    envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
+    sweep = Sweep("torso.density", 500.0, 3000.0, s.size.points)
+    sections = []
+    for env in envs:
+        groups = {algo: [ensure_run(s, env, algo, seed, params="1d") for seed in s.seeds] for algo in ("wr2l", "ppo")}
+        results = evaluate_groups(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s)
+        systems = next(iter(results.values()))[0].systems
+        plot_systems(os.path.join(s.out, f"fig3_{env}_torso_density.png"), systems,
+                     [seed_series(k, v) for k, v in results.items()], title=f"{env}: torso density")
+        sections.append((f"{env} (plot `fig3_{env}_torso_density.png`)", table_rows(results)))
+    notes = (f"Preset `{s.preset}`; torso density {sweep.low:g}–{sweep.high:g} kg/m³ ({sweep.num} systems), "
+             f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+             f"Mean ± std over seeds.")
+    write_markdown(os.path.join(s.out, "fig3_torso_density.md"), "Fig. 3: torso density", notes, sections)
+
+
+if __name__ == "__main__":
+    main()

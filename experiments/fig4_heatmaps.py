@@ -1,0 +1,67 @@
+"""Fig. 4 of the paper: return over torso density × ground friction, PPO (the paper's ε = 0) and WR²L at two ε,
+for hopper, walker2d and halfcheetah.
+
+    python experiments/fig4_heatmaps.py --preset smoke            # CPU check: hopper, first ε, 1 seed, temp dir
+    python experiments/fig4_heatmaps.py --preset paper            # GPU: three tasks, both ε, 3 seeds
+
+Training uses the ``2d`` set (torso density, ground friction) around φ0 (hopper/walker2d torso density 1750). The
+ε defaults are the paper's numbers (hopper 0.003/0.015, walker 0.1/1.0, halfcheetah 0.005/0.03), but our ε is
+measured in normalised coordinates (:mod:`wr2l_jax.coords`), not in the paper's units: treat them as a starting
+point and pass ``--epsilons`` to change them. The test ranges are ours (the paper does not state them): each axis
+from 0.25× to 1.75× its φ0.
+"""
+
+from __future__ import annotations
+
+import os
+
+from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, with_epsilon, write_markdown
+
+from wr2l_jax.evaluation.report import plot_systems
+from wr2l_jax.evaluation.systems import Sweep, sweep_systems
+
+PAPER_EPSILONS = {"hopper": (0.003, 0.015), "walker2d": (0.1, 1.0), "halfcheetah": (0.005, 0.03)}
+RANGE = (0.25, 1.75)  # relative to φ0, both axes
+
+
+def _systems(points: int):
+    def build(task, phi0):
+        ref = task.parameters(["torso.density", "ground.friction"]).vector(
+            {k: v for k, v in phi0.items() if k in ("torso.density", "ground.friction")})
+        sweeps = [Sweep(name, RANGE[0] * r, RANGE[1] * r, points)
+                  for name, r in zip(("torso.density", "ground.friction"), ref, strict=True)]
+        return sweep_systems(task, sweeps, phi0)
+
+    return build
+
+
+def main() -> None:
+    p = parser(__doc__)
+    p.add_argument("--envs", nargs="+", choices=tuple(PAPER_EPSILONS), default=None,
+                   help="default all three for paper, hopper for smoke")
+    p.add_argument("--epsilons", nargs="+", type=float, default=None,
+                   help="ε of WR²L for every task (default: the paper's per task; smoke: its first)")
+    args = p.parse_args()
+    s = setup(args)
+    envs = args.envs or (tuple(PAPER_EPSILONS) if s.preset == "paper" else ("hopper",))
+    sections = []
+    for env in envs:
+        epsilons = args.epsilons or (PAPER_EPSILONS[env] if s.preset == "paper" else PAPER_EPSILONS[env][:1])
+        groups = {"ppo (ε = 0)": [ensure_run(s, env, "ppo", seed, params="2d") for seed in s.seeds]}
+        for eps in epsilons:
+            groups[f"wr2l ε = {eps:g}"] = [ensure_run(s, env, "wr2l", seed, params="2d",
+                                                      **with_epsilon(env, s.preset, eps)) for seed in s.seeds]
+        results = evaluate_groups(groups, _systems(s.size.points), s)
+        systems = next(iter(results.values()))[0].systems
+        name = f"fig4_{env}_density_friction.png"
+        plot_systems(os.path.join(s.out, name), systems, [seed_series(k, v) for k, v in results.items()],
+                     title=f"{env}: torso density × ground friction")
+        sections.append((f"{env} (plot `{name}`)", table_rows(results)))
+    notes = (f"Preset `{s.preset}`; each axis {RANGE[0]}–{RANGE[1]}× φ0 ({s.size.points}² systems), "
+             f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+             f"Mean ± std over seeds; heat maps show the mean over seeds.")
+    write_markdown(os.path.join(s.out, "fig4_heatmaps.md"), "Fig. 4: torso density × friction", notes, sections)
+
+
+if __name__ == "__main__":
+    main()

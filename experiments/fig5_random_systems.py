@@ -1,0 +1,55 @@
+"""Fig. 5 of the paper: returns on 1,000 random test systems varying every parameter of the ``high`` set, for PPO,
+WR²L trained on ``2d`` (train low, test high) and WR²L trained on ``high`` (train high, test high).
+
+    python experiments/fig5_random_systems.py --preset smoke      # CPU check: hopper, 16 systems, 1 seed
+    python experiments/fig5_random_systems.py --preset paper      # GPU: hopper and halfcheetah, 1,000 systems
+
+Test systems: each coordinate of ``high`` drawn independently as φ0·(1 + S·U[-1, 1]), clipped to its physical
+bounds, one draw (``--systems-seed``) shared by every run; ``--scale`` S defaults to 0.5 (our choice: the paper
+does not give its distribution). A histogram per algorithm of the systems' mean returns (mean over seeds).
+"""
+
+from __future__ import annotations
+
+import os
+
+from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, write_markdown
+
+from wr2l_jax.evaluation.report import plot_systems
+from wr2l_jax.evaluation.systems import random_systems
+
+ENVS = ("hopper", "halfcheetah")
+
+
+def main() -> None:
+    p = parser(__doc__)
+    p.add_argument("--envs", nargs="+", choices=ENVS, default=None, help="default both for paper, hopper for smoke")
+    p.add_argument("--scale", type=float, default=0.5, help="relative half-width of the random systems")
+    p.add_argument("--systems-seed", type=int, default=0)
+    args = p.parse_args()
+    s = setup(args)
+    envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
+    num = s.size.random
+    build = lambda task, phi0: random_systems(task, num, "high", args.scale, args.systems_seed, phi0)  # noqa: E731
+    sections = []
+    for env in envs:
+        groups = {
+            "ppo": [ensure_run(s, env, "ppo", seed, params="2d") for seed in s.seeds],
+            "wr2l train 2d": [ensure_run(s, env, "wr2l", seed, params="2d") for seed in s.seeds],
+            "wr2l train high": [ensure_run(s, env, "wr2l", seed, params="high") for seed in s.seeds],
+        }
+        results = evaluate_groups(groups, build, s)
+        systems = next(iter(results.values()))[0].systems
+        name = f"fig5_{env}_random_high.png"
+        plot_systems(os.path.join(s.out, name), systems, [seed_series(k, v) for k, v in results.items()],
+                     title=f"{env}: {num} random systems over the high set (±{args.scale:g} relative)")
+        sections.append((f"{env} (plot `{name}`)", table_rows(results)))
+    notes = (f"Preset `{s.preset}`; {num} random systems, every `high` parameter φ0·(1 + {args.scale:g}·U[-1, 1]) "
+             f"clipped to its bounds (seed {args.systems_seed}), {s.size.episodes} episodes of at most "
+             f"{s.size.max_steps} steps per system, deterministic policies. Mean ± std over seeds.")
+    write_markdown(os.path.join(s.out, "fig5_random_systems.md"), "Fig. 5: random high-dimensional systems", notes,
+                   sections)
+
+
+if __name__ == "__main__":
+    main()
