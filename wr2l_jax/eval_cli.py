@@ -9,7 +9,6 @@ Writes ``eval.json``, ``eval.csv`` and ``eval.png`` (formats: :mod:`wr2l_jax.eva
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 import os
 import time
@@ -17,7 +16,7 @@ import time
 
 def _systems_builder(args: argparse.Namespace):
     """``build(task, phi0) -> TestSystems`` for the one source of systems the arguments name."""
-    from wr2l_jax.evaluation import grid_systems, parse_sweep, sweep_systems
+    from wr2l_jax.evaluation import grid_systems, parse_sweep, random_systems, sweep_systems
 
     given = [flag for flag, value in (("--sweep", args.sweep), ("--grid", args.grid), ("--random", args.random))
              if value is not None]
@@ -39,13 +38,7 @@ def _systems_builder(args: argparse.Namespace):
     if "," in set_name:
         set_name = set_name.split(",")
     scale = 0.5 if args.scale is None else args.scale
-    return functools.partial(_random, args.random, set_name, scale, args.systems_seed)
-
-
-def _random(num, set_name, scale, seed, task, phi0):
-    from wr2l_jax.evaluation import random_systems
-
-    return random_systems(task, num, set_name, scale, seed, phi0)
+    return lambda task, phi0: random_systems(task, args.random, set_name, scale, args.systems_seed, phi0)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
