@@ -9,6 +9,7 @@ import os
 import sys
 from collections.abc import Callable
 
+from wr2l_jax.bench_cli import add_bench
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.eval_cli import add_eval
 
@@ -93,7 +94,7 @@ def _add_train(sub) -> None:
 
 
 # Each entry adds one subcommand to the parser.
-COMMANDS: list[Callable] = [_add_params, _add_train, add_eval]
+COMMANDS: list[Callable] = [_add_params, _add_train, add_eval, add_bench]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,109 @@
+"""``wr2l bench --quick`` end to end on CPU: the bench.json document's shape, and ratios consistent with its parts."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import numpy as np
+import pytest
+
+from wr2l_jax.bench.cpu_pipeline import numpy_policy
+from wr2l_jax.cli import main
+from wr2l_jax.envs import make
+from wr2l_jax.ppo.normalization import RunningStats
+from wr2l_jax.ppo.presets import default_config
+from wr2l_jax.ppo.train import make_ppo
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    assert main(["bench", "--quick", "--out", str(out)]) == 0
+    with open(out / "bench.json") as f:
+        return json.load(f)
+
+
+def _positive(x) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x) and x > 0
+
+
+def test_document_names_where_and_how_it_ran(bench):
+    assert bench["schema"] == 1 and bench["quick"] is True and bench["env"] == "cartpole"
+    assert bench["device"]["platform"] == "cpu" and bench["device"]["kind"] and bench["device"]["count"] >= 1
+    assert bench["jax"] == jax.__version__
+    assert bench["date"].startswith("20") and "bench --quick" in bench["command"]
+    assert {"raw", "training", "evaluation", "cpu", "ratios"} <= set(bench)
+
+
+def test_raw_ceiling_rows(bench):
+    assert [(r["per_world_phi"], r["task"]) for r in bench["raw"]] == [(False, "cartpole"), (True, "cartpole")]
+    assert all(_positive(r["env_steps_per_s"]) and _positive(r["compile_s"]) for r in bench["raw"])
+
+
+def test_training_steps_fractions_and_ratios(bench):
+    t = bench["training"]
+    c = t["config"]
+    steps = t["env_steps_per_outer"]
+    assert steps["ppo"] == c["ppo_iterations"] * c["batch"] * c["num_steps"]
+    per_iteration = (c["grad_samples"] + c["step_sizes"] + 2) * c["episodes"] * c["episode_steps"]
+    assert steps["adversary"] == t["adversary_iterations_run"] * per_iteration > 0
+    assert steps["nominal_eval"] == c["episodes"] * c["episode_steps"]
+    assert steps["total"] == steps["ppo"] + steps["adversary"] + steps["nominal_eval"]
+    for name in ("compile_s", "outer_iteration_s", "env_steps_per_s", "ppo_env_steps_per_s", *t["pieces_s"]):
+        assert _positive(t["pieces_s"].get(name, t.get(name))), name
+    assert set(t["pieces_s"]) == {"phase_one", "gradient", "ppo_run", "rollout", "nominal_eval", "h0_estimate"}
+    assert sum(t["fractions"].values()) == pytest.approx(1.0)
+    assert t["env_steps_per_s"] == pytest.approx(steps["total"] / t["outer_iteration_s"])
+    (ceiling,) = [r["env_steps_per_s"] for r in bench["raw"] if r["batch"] == c["batch"] and not r["per_world_phi"]]
+    assert t["ceiling_env_steps_per_s"] == ceiling
+    assert t["ratio_to_ceiling"] == pytest.approx(t["env_steps_per_s"] / ceiling)
+    assert bench["ratios"]["training_over_ceiling"] == t["ratio_to_ceiling"]
+    for name in ("phase_one_gradient_fraction", "phase_two_rollout_fraction", "h0_fraction_of_run"):
+        assert 0 < t[name] < 1.5, name  # medians of separate calls: a fraction, up to timing noise
+
+
+def test_evaluation_counts_live_and_stepped_world_steps(bench):
+    e = bench["evaluation"]
+    # 4 systems + phi0 in one chunk of 5 systems, 2 episodes each, every world stepped for 50 steps.
+    assert e["stepped_world_steps"] == 5 * 2 * 50
+    assert 0 < e["live_world_steps"] <= e["stepped_world_steps"]
+    assert e["wasted_fraction"] == pytest.approx(1 - e["live_world_steps"] / e["stepped_world_steps"])
+    # cartpole pays 1 per live step, so the counted lengths are the returns.
+    assert e["mean_episode_length"] == pytest.approx(e["mean_return"])
+    assert e["stepped_env_steps_per_s"] == pytest.approx(e["stepped_world_steps"] / e["seconds"])
+    assert "stepped" in e["note"]
+
+
+def test_cpu_pipeline_and_ratios(bench):
+    cpu, r, e, t = bench["cpu"], bench["ratios"], bench["evaluation"], bench["training"]
+    assert cpu["gym_id"] == "InvertedPendulum-v5" and cpu["same_task"] is False
+    assert cpu["workers"] == cpu["cpu_count"]
+    assert cpu["rollout"]["steps"] >= cpu["rollout"]["ppo_batch"] == t["config"]["batch"] * t["config"]["num_steps"]
+    assert cpu["evaluation"]["episodes"] == cpu["workers"] * 2
+    for part in ("evaluation", "rollout"):
+        assert _positive(cpu[part]["env_steps_per_s"]) and _positive(cpu[part]["seconds"])
+    cpu_eval_s = e["live_world_steps"] / cpu["evaluation"]["env_steps_per_s"]
+    assert r["cpu_evaluation_extrapolated_s"] == pytest.approx(cpu_eval_s)
+    assert r["evaluation_speedup_vs_cpu"] == pytest.approx(cpu_eval_s / e["seconds"])
+    assert r["evaluation_speedup_vs_cpu_if_full_length"] >= r["evaluation_speedup_vs_cpu"]
+    rollout_ratio = t["rollout_env_steps_per_s"] / cpu["rollout"]["env_steps_per_s"]
+    assert r["rollout_speedup_vs_cpu"] == pytest.approx(rollout_ratio)
+
+
+def test_numpy_policy_matches_the_jax_policy():
+    task = make("cartpole")
+    ppo = make_ppo(default_config("cartpole"), task)
+    state = ppo.init(jax.random.PRNGKey(0), task.base_model)
+    rng = np.random.default_rng(0)
+    stats = RunningStats(mean=rng.normal(size=4).astype(np.float32), var=rng.uniform(0.5, 2, 4).astype(np.float32),
+                         count=np.float32(10))
+    state = state.replace(obs_stats=stats)
+    policy = numpy_policy(jax.device_get(state), "tanh", task.action_low, task.action_high)
+    obs = rng.normal(size=(16, 4)).astype(np.float32) * 3
+    expected = ppo.act_fn(state, deterministic=True)(obs, jax.random.PRNGKey(1))
+    np.testing.assert_allclose(policy.act(obs), expected, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(policy.value(obs), ppo.value_fn(state)(obs), rtol=1e-5, atol=1e-5)
+    sampled = policy.act(obs, np.random.default_rng(1))
+    assert sampled.shape == expected.shape and np.all(np.abs(sampled) <= 1.0)

@@ -1,0 +1,43 @@
+"""``wr2l bench``: the speed benchmark of issue 7 (``make bench``), see :mod:`wr2l_jax.bench.harness`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+
+from wr2l_jax.bench.cpu_pipeline import GYM_IDS
+
+
+def _command(args: argparse.Namespace) -> str:
+    """The command line that reproduces this run (rebuilt from the parsed flags, so in-process calls record it too)."""
+    words = ["wr2l", "bench"] + (["--quick"] if args.quick else []) + ["--out", args.out]
+    words += [w for flag, value in (("--env", args.env), ("--batch", args.batch)) if value is not None
+              for w in (flag, str(value))]
+    return shlex.join(words)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    # Imported here so that `wr2l --help` and the other commands do not pay for JAX and the tasks.
+    from wr2l_jax.bench.harness import bench_config, format_table, run_bench
+
+    cfg = bench_config(args.env, quick=args.quick, batch=args.batch)
+    result = run_bench(cfg, command=_command(args))
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "bench.json")
+    with open(path, "w") as f:
+        json.dump(result, f, indent=2)
+    print(format_table(result))
+    print(f"wrote {path}")
+    return 0
+
+
+def add_bench(sub) -> None:
+    p = sub.add_parser("bench", help="measure raw MJX, training, evaluation and CPU-pipeline speed; write bench.json")
+    p.add_argument("--quick", action="store_true", help="tiny sizes (default env cartpole): checks the harness on CPU")
+    p.add_argument("--out", default=os.environ.get("OUT", "."), help="directory of bench.json (default $OUT or .)")
+    p.add_argument("--env", default=None, choices=sorted(GYM_IDS),
+                   help="task trained and evaluated (default hopper; cartpole with --quick)")
+    p.add_argument("--batch", type=int, default=None, help="training batch (parallel worlds) instead of the preset's")
+    p.set_defaults(func=cmd_bench)
