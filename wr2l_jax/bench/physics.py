@@ -66,8 +66,9 @@ def _worlds(name: str, profile: str, per_world_phi: bool, batch: int):
     task = _task(name, profile)
     if per_world_phi:
         models, axes = _phi_models(name, batch)
-        models = models.replace(opt=task.base_model.opt)
-        axes = axes.replace(opt=jax.tree.map(lambda _: None, task.base_model.opt))
+        if hasattr(task.base_model, "opt"):  # MJX: swap in this profile's solver settings
+            models = models.replace(opt=task.base_model.opt)
+            axes = axes.replace(opt=jax.tree.map(lambda _: None, task.base_model.opt))
     else:
         models, axes = task.base_model, None
     states = jax.tree.map(lambda leaf: jnp.broadcast_to(leaf, (batch, *jnp.shape(leaf))), _reset_state(name))
