@@ -18,8 +18,14 @@ import time
 import jax
 import jax.numpy as jnp
 
-from wr2l_jax.bench.physics import (ThroughputCase, compile_all, fidelity_program, fidelity_summary,
-                                    throughput_program, time_compiled)
+from wr2l_jax.bench.physics import (
+    ThroughputCase,
+    compile_all,
+    fidelity_program,
+    fidelity_summary,
+    throughput_program,
+    time_compiled,
+)
 
 TASKS = ("hopper", "walker2d", "halfcheetah", "inverted_pendulum")
 
@@ -62,7 +68,7 @@ def main() -> None:
             if p != "gym":
                 fidelity.append({"task": t, "profile": p, **fidelity_summary(outs["gym"], outs[p])})
         fidelity.append({"task": t, "profile": "gym+1e-6 (chaos floor)", **fidelity_summary(outs["gym"], floor)})
-    print("\nfidelity vs gym (random actions, %d worlds, %d steps)" % (worlds, horizon))
+    print(f"\nfidelity vs gym (random actions, {worlds} worlds, {horizon} steps)")
     keys = ("mean_return_gym", "mean_return", "mean_abs_return_diff", "episode_length_agreement",
             "state_rms_dev_step10", "state_rms_dev_step50")
     print(f"{'task':18s} {'profile':24s} " + " ".join(f"{k[:14]:>14s}" for k in keys))

@@ -20,7 +20,7 @@ import numpy as np
 from wr2l_jax.envs import make
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _task(name: str, profile: str):
     # cartpole is pure JAX: it has no solver profile (``wr2l bench --quick`` measures it).
     return make(name) if name.startswith("cartpole") else make(name, profile=profile)
@@ -42,7 +42,7 @@ def _random_phis(param, key, n, spread=0.3):
     return jnp.where(ref > 0, ref * (1 + u), jnp.abs(u))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _phi_models(name: str, batch: int):
     """``(models, in_axes)``: ``batch`` models with φ uniform within ±30% of the reference on the task's largest
     named set. Built once per task; the solver profile lives in ``model.opt`` and is swapped in per case."""
@@ -54,7 +54,7 @@ def _phi_models(name: str, batch: int):
     return models, axes
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _reset_state(name: str):
     """One reset state per task; every world starts from it (uniform random actions separate them at once)."""
     task = _task(name, "gym")

@@ -17,7 +17,7 @@ from typing import Any
 import jax
 from flax import struct
 
-from wr2l_jax.envs.params import ParamSpec, Parameterization
+from wr2l_jax.envs.params import Parameterization, ParamSpec
 
 
 @struct.dataclass

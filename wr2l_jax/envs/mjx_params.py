@@ -26,8 +26,8 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from wr2l_jax.envs._mjx import mjx
 
+from wr2l_jax.envs._mjx import mjx
 from wr2l_jax.envs.params import ParamEntry, ParamSpec
 
 

@@ -17,8 +17,8 @@ import gymnasium
 import jax
 import jax.numpy as jnp
 import mujoco
-from wr2l_jax.envs._mjx import mjx
 
+from wr2l_jax.envs._mjx import mjx
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.mjx_params import TaskParams, build_spec
 

@@ -14,8 +14,8 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from jax.extend.core import Literal
 import numpy as np
+from jax.extend.core import Literal
 
 
 @dataclasses.dataclass(frozen=True)
