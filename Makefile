@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 test: $(STAMP)
-	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q tests $(ARGS)
+	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile tests $(ARGS)
 
 train: $(STAMP)
 	$(VENV)/bin/wr2l train --env $(ENV) $(ARGS)
