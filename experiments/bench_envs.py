@@ -36,14 +36,20 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="tiny sizes, for a CPU check of the script")
     parser.add_argument("--tasks", nargs="*", default=list(TASKS))
     parser.add_argument("--profiles", nargs="*", default=["gym", "fast", "fastest"])
+    parser.add_argument("--fidelity-only", action="store_true", help="skip the throughput grid")
+    parser.add_argument("--worlds", type=int, default=None, help="fidelity worlds (default 256; --quick 4)")
+    parser.add_argument("--horizon", type=int, default=None, help="fidelity steps (default 1000; --quick 20)")
     args = parser.parse_args()
     batches = (8, 16) if args.quick else (1024, 4096, 16384)
-    worlds, horizon = (4, 20) if args.quick else (256, 1000)
+    worlds = args.worlds or (4 if args.quick else 256)
+    horizon = args.horizon or (20 if args.quick else 1000)
     print(f"device: {jax.devices()[0].device_kind}  jax {jax.__version__}", flush=True)
 
     # Every task under gym and fast; the fastest profile's throughput on hopper only (its fidelity on all).
     cases = [ThroughputCase(t, p, b, per) for t in args.tasks for p in args.profiles for b in batches
              for per in (False, True) if p != "fastest" or (t == "hopper" and not per)]
+    if args.fidelity_only:
+        cases = []
     t0 = time.perf_counter()
     compiled = compile_all([throughput_program(c, max(batches)) for c in cases])
     print(f"compiled {len(cases)} throughput programs in {time.perf_counter() - t0:.0f} s", flush=True)
