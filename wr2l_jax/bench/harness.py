@@ -146,18 +146,14 @@ def _training_programs(trainer: Trainer, state: TrainerState) -> dict[str, tuple
                                num_episodes=wr2l.episodes, max_steps=wr2l.episode_steps)
 
     model = trainer.nominal_model
-    programs = {
+    return {
+        "phase_one": (trainer._phase_one, (state, key)),
+        "gradient": (gradient, (state, key)),
         "ppo_run": (lambda p, m, k: trainer.ppo.run(p, m, k, cfg.ppo_iterations), (state.ppo, model, key)),
         "rollout": (trainer.ppo.collect, (state.ppo, model, key)),
         "nominal_eval": (nominal_eval, (state.ppo, key)),
+        "h0_estimate": (trainer.estimate_ball, (key,)),
     }
-    if cfg.algo == "wr2l":
-        programs.update({
-            "phase_one": (trainer._phase_one, (state, key)),
-            "gradient": (gradient, (state, key)),
-            "h0_estimate": (trainer.estimate_ball, (key,)),
-        })
-    return programs
 
 
 def _training_result(cfg: BenchConfig, trainer: Trainer, chunk_s: float, compile_s: float, chunk_metrics: dict,
@@ -165,15 +161,15 @@ def _training_result(cfg: BenchConfig, trainer: Trainer, chunk_s: float, compile
     """Env steps per outer iteration, throughput, time fractions and ratios from the measured times."""
     tc, wr2l = cfg.train, cfg.train.wr2l
     ppo_steps = tc.ppo_iterations * tc.ppo.static.batch_size
-    adversary_steps = int(np.asarray(chunk_metrics.get("adversary_env_steps", [0]))[0])
+    adversary_steps = int(np.asarray(chunk_metrics["adversary_env_steps"])[0])
     steps = {"ppo": ppo_steps, "adversary": adversary_steps, "nominal_eval": trainer.eval_env_steps}
     steps["total"] = sum(steps.values())
-    per_outer = {"phase_one": pieces.get("phase_one", 0.0), "phase_two": pieces["ppo_run"],
+    per_outer = {"phase_one": pieces["phase_one"], "phase_two": pieces["ppo_run"],
                  "nominal_eval": pieces["nominal_eval"]}
     measured = sum(per_outer.values())
     sps = steps["total"] / chunk_s
     ppo_sps = ppo_steps / pieces["ppo_run"]
-    result = {
+    return {
         "config": {"env": tc.env, "profile": tc.profile, "batch": tc.ppo.static.num_envs,
                    "num_steps": tc.ppo.static.num_steps, "ppo_iterations": tc.ppo_iterations,
                    "update_epochs": tc.ppo.static.update_epochs, "num_minibatches": tc.ppo.static.num_minibatches,
@@ -194,12 +190,11 @@ def _training_result(cfg: BenchConfig, trainer: Trainer, chunk_s: float, compile
         "ceiling_env_steps_per_s": ceiling,
         "ratio_to_ceiling": sps / ceiling,
         "ppo_ratio_to_ceiling": ppo_sps / ceiling,
+        "adversary_iterations_run": adversary_iterations,
+        "phase_one_gradient_fraction": adversary_iterations * pieces["gradient"] / pieces["phase_one"],
+        # H0 is estimated once per run: its share of a whole run of outer_iterations chunks.
+        "h0_fraction_of_run": pieces["h0_estimate"] / (pieces["h0_estimate"] + tc.outer_iterations * chunk_s),
     }
-    if "phase_one" in pieces:
-        result["adversary_iterations_run"] = adversary_iterations
-        result["phase_one_gradient_fraction"] = adversary_iterations * pieces["gradient"] / pieces["phase_one"]
-        result["h0_fraction_of_run"] = pieces["h0_estimate"] / (pieces["h0_estimate"] + tc.outer_iterations * chunk_s)
-    return result
 
 
 # --- 3. evaluation -------------------------------------------------------------------------------------------------
@@ -246,10 +241,16 @@ class _Evaluation(NamedTuple):
         return rows * self.evaluator.episodes * self.evaluator.max_steps
 
 
+def _test_set(task: Task) -> str:
+    """The paper's high-dimensional set where a task has one (inverted_pendulum has only ``1d`` / ``all``)."""
+    return "high" if "high" in task.param_spec.sets else "all"
+
+
 def _evaluation(cfg: BenchConfig, trainer: Trainer) -> _Evaluation:
-    """Random test systems over the ``high`` set around φ0 (±50%, as Fig. 5) and their evaluator, on a task whose
+    """Random test systems around φ0 (±50%, as Fig. 5) over :func:`_test_set` and their evaluator, on a task whose
     reward also counts live steps."""
-    systems = random_systems(trainer.task, cfg.eval_systems, "high", 0.5, seed=0, phi0=cfg.train.phi0)
+    systems = random_systems(trainer.task, cfg.eval_systems, _test_set(trainer.task), 0.5, seed=0,
+                             phi0=cfg.train.phi0)
     evaluator = Evaluator(_CountLiveSteps(trainer.task), systems.parameterization, deterministic_act(trainer.ppo),
                           cfg.eval_episodes, cfg.eval_steps)
     return _Evaluation(evaluator, systems, chunk_size_for(len(systems) + 1, cfg.eval_episodes))
@@ -275,7 +276,7 @@ def _evaluation_result(cfg: BenchConfig, ev: _Evaluation, seconds: float, result
     live = int(out[..., 1].sum())
     return {
         "systems": cfg.eval_systems, "episodes": cfg.eval_episodes, "max_steps": cfg.eval_steps,
-        "param_set": "high", "system_draw": "random, phi0 * (1 + 0.5 U[-1, 1])",
+        "param_set": list(ev.systems.named), "system_draw": "random, phi0 * (1 + 0.5 U[-1, 1])",
         "policy": "PPO initialisation (untrained), deterministic mean action",
         "chunk_systems": ev.chunk_size, "chunk_worlds": ev.chunk_worlds,
         "seconds": seconds,
