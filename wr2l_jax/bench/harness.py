@@ -242,8 +242,8 @@ class _Evaluation(NamedTuple):
 
 
 def _test_set(task: Task) -> str:
-    """The paper's high-dimensional set where a task has one (inverted_pendulum has only ``1d`` / ``all``)."""
-    return "high" if "high" in task.param_spec.sets else "all"
+    """The paper's high-dimensional set where a task has one, else its 1D set (inverted_pendulum: pole length)."""
+    return "high" if "high" in task.param_spec.sets else "1d"
 
 
 def _evaluation(cfg: BenchConfig, trainer: Trainer) -> _Evaluation:
