@@ -12,20 +12,17 @@ import textwrap
 import chex
 import jax
 import numpy as np
-import orbax.checkpoint as ocp
 import pytest
 
 from wr2l_jax.train.config import TrainConfig, WR2LConfig, preset
-from wr2l_jax.train.run import train_run
+from wr2l_jax.train.run import restore_checkpoint, train_run
 from wr2l_jax.train.trainer import make_train
 
 CARTPOLE = preset("cartpole", "smoke", outer_iterations=6, chunk=1)
 
 
 def _final_state(run_dir: str, trainer):
-    manager = ocp.CheckpointManager(os.path.join(run_dir, "checkpoints"))
-    template = jax.jit(trainer.init)(jax.random.PRNGKey(0))
-    return manager.restore(manager.latest_step(), args=ocp.args.StandardRestore(template))
+    return restore_checkpoint(run_dir, jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
 
 
 @pytest.fixture(scope="module")
@@ -113,14 +110,18 @@ def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path):
         assert [json.loads(line)["outer"] for line in f] == list(range(1, 7))
 
 
-def test_hopper_smoke_runs():
+def test_hopper_smoke_run_checkpoints_and_restores(tmp_path):
+    """An MJX task end to end through the host loop: its state has zero-size leaves (``act``) that a
+    checkpoint must survive."""
     config = preset("hopper", "smoke", outer_iterations=1, chunk=1)
+    summary = train_run(config, str(tmp_path / "hopper"), progress=False)
+    assert np.isfinite(summary["return_nominal"]) and summary["outer_iterations"] == 1
+    assert set(summary["worst_case_phi"]) == {"torso.density", "ground.friction"}
+    assert summary["wasserstein"] <= config.wr2l.epsilon * (1 + 1e-4) + 1e-7
+    assert summary["phi0"] == {"torso.density": 1750.0, "ground.friction": 2.0}  # the paper's φ0
     trainer = make_train(config)
-    state, metrics = jax.jit(trainer.train_chunk)(jax.jit(trainer.init)(jax.random.PRNGKey(0)))
-    assert np.isfinite(metrics["return_nominal"]).all() and np.isfinite(metrics["entropy"]).all()
-    assert metrics["phi"].shape == (1, 2)
-    assert float(metrics["wasserstein"][0]) <= config.wr2l.epsilon * (1 + 1e-4) + 1e-7
-    np.testing.assert_allclose(trainer.coords.reference, [1750.0, 2.0])  # the paper's φ0
+    restored = _final_state(str(tmp_path / "hopper"), trainer)
+    assert int(restored.outer) == 1 and restored.ppo.rollout.env.physics.act.size == 0
 
 
 @pytest.mark.parametrize(

@@ -38,8 +38,10 @@ class SolverProfile:
 PROFILES = {
     "gym": SolverProfile("gym", description="the XML's own settings (Newton, 100 iterations, 50 line-search)"),
     "fast": SolverProfile("fast", iterations=4, ls_iterations=8, description="Newton, 4 iterations, 8 line-search"),
+    # Measured unfit for training (docs/benchmarks.md): HalfCheetah diverged to NaN, hopper episode lengths
+    # disagreed with gym's in 44% of worlds. Kept as a speed reference for benchmarks.
     "fastest": SolverProfile("fastest", iterations=1, ls_iterations=4,
-                             description="Newton, 1 iteration, 4 line-search"),
+                             description="Newton, 1 iteration, 4 line-search (speed reference only: diverges)"),
 }
 DEFAULT_PROFILE = "fast"
 

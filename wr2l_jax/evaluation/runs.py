@@ -13,13 +13,13 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
-import orbax.checkpoint as ocp
 
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
 from wr2l_jax.evaluation.systems import TestSystems
 from wr2l_jax.ppo.state import TrainState
 from wr2l_jax.ppo.train import PPO
 from wr2l_jax.train.config import TrainConfig
+from wr2l_jax.train.run import restore_checkpoint
 from wr2l_jax.train.trainer import make_train
 
 
@@ -60,14 +60,10 @@ def load_run(path: str) -> LoadedRun:
         raise ValueError(f"{path} is not a run directory: no config.json (make one with `wr2l train --out DIR`)")
     with open(config_path) as f:
         config = TrainConfig.from_json(json.load(f))
-    manager = ocp.CheckpointManager(os.path.abspath(os.path.join(path, "checkpoints")))
-    step = manager.latest_step()
-    if step is None:
-        raise ValueError(f"{path} has no checkpoint yet; allowed: a run directory with at least one saved chunk")
     trainer = make_train(config)
     # An abstract template (shapes only): building a real TrainerState would estimate H0 for nothing.
     template = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
-    state: Any = manager.restore(step, args=ocp.args.StandardRestore(template))
+    state: Any = restore_checkpoint(path, template)
     return LoadedRun(path=path, config=config, ppo=trainer.ppo, state=state.ppo, label=run_label(config))
 
 

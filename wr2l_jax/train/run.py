@@ -17,11 +17,13 @@ iteration ``i`` draws from ``fold_in(key, i)``, a resumed run ends exactly where
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 from tensorboardX import SummaryWriter
@@ -58,6 +60,32 @@ def _check_finite(state: TrainerState, rows: list[dict]) -> None:
     for path, leaf in jax.tree_util.tree_leaves_with_path(state.ppo.params):
         if not np.all(np.isfinite(np.asarray(leaf))):
             raise NonFiniteError(f"policy parameter {jax.tree_util.keystr(path)} is not finite")
+
+
+def _leaves_to_save(state: Any) -> dict[str, Any]:
+    """The state's non-empty leaves by position: orbax cannot write zero-size arrays, and MJX data has some
+    (``act`` of a model without actuator activations). Works on arrays and on ``jax.ShapeDtypeStruct``s."""
+    return {f"leaf_{i:05d}": leaf for i, leaf in enumerate(jax.tree.leaves(state)) if math.prod(np.shape(leaf))}
+
+
+def _restore_leaves(template: Any, saved: dict[str, Any]) -> Any:
+    """``template`` with its non-empty leaves taken from ``saved`` (same configuration, so the same positions);
+    empty leaves are made from the template's shape and dtype."""
+    leaves, treedef = jax.tree.flatten(template)
+    leaves = [saved.get(f"leaf_{i:05d}", None) if math.prod(np.shape(leaf)) else jnp.zeros(np.shape(leaf), leaf.dtype)
+              for i, leaf in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, leaves)
+
+
+def restore_checkpoint(path: str, template: Any, step: int | None = None) -> Any:
+    """The TrainerState saved in run directory ``path`` (latest step by default), shaped like ``template``
+    (a state or its ``jax.eval_shape``)."""
+    manager = ocp.CheckpointManager(os.path.join(os.path.abspath(path), "checkpoints"))
+    step = manager.latest_step() if step is None else step
+    if step is None:
+        raise ValueError(f"{path} has no checkpoint yet; allowed: a run directory with at least one saved chunk")
+    saved = manager.restore(step, args=ocp.args.StandardRestore(_leaves_to_save(template)))
+    return _restore_leaves(template, saved)
 
 
 class RunDir:
@@ -125,7 +153,7 @@ def train_run(config: TrainConfig, out_dir: str, *, resume: bool = False, progre
     rows: list[dict] = []
     if resume and run.checkpoints.latest_step() is not None:
         step = run.checkpoints.latest_step()
-        state = run.checkpoints.restore(step, args=ocp.args.StandardRestore(state))
+        state = restore_checkpoint(run.path, state, step)
         rows = run.keep_metrics_until(int(state.outer))
     elif not resume:
         run.keep_metrics_until(0)
@@ -153,7 +181,7 @@ def train_run(config: TrainConfig, out_dir: str, *, resume: bool = False, progre
                 r["simulated_steps_per_s"] = simulated / r["wall_s"]
             state = new_state
             run.append_metrics(chunk_rows)
-            run.checkpoints.save(int(state.outer), args=ocp.args.StandardSave(state))
+            run.checkpoints.save(int(state.outer), args=ocp.args.StandardSave(_leaves_to_save(state)))
             run.checkpoints.wait_until_finished()
             _write_tensorboard(writer, chunk_rows, names)
             rows += chunk_rows
