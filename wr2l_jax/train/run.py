@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
+from jax.sharding import Mesh
 from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
@@ -127,13 +128,16 @@ def _write_tensorboard(writer: SummaryWriter, rows: list[dict], names) -> None:
             if k == "phi":
                 for name, value in zip(names, v, strict=True):
                     writer.add_scalar(f"phi/{name}", value, row["env_steps"])
-            elif isinstance(v, int | float) and not isinstance(v, bool):
+            elif isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
+                # NaN marks a metric that does not apply (the PPO baseline has no worst case): nothing to draw.
                 writer.add_scalar(k, v, row["env_steps"])
     writer.flush()
 
 
-def train_run(config: TrainConfig, out_dir: str, *, resume: bool = False, progress: bool = True) -> dict:
-    """Train ``config`` into ``out_dir`` (or continue it with ``resume``); returns the summary."""
+def train_run(config: TrainConfig, out_dir: str, *, resume: bool = False, progress: bool = True,
+              mesh: Mesh | None = None) -> dict:
+    """Train ``config`` into ``out_dir`` (or continue it with ``resume``), its batches split over ``mesh``
+    (:func:`wr2l_jax.sharding.make_mesh`; a resumed run may use another); returns the summary."""
     run = RunDir(out_dir)
     config_path = run.file("config.json")
     if resume:
@@ -146,14 +150,14 @@ def train_run(config: TrainConfig, out_dir: str, *, resume: bool = False, progre
             raise ValueError(f"{run.path} already holds a run; pass --resume to continue it or choose another --out")
         with open(config_path, "w") as f:
             f.write(config.dumps())
-    trainer = make_train(config)
+    trainer = make_train(config, mesh)
     chunk_fn = jax.jit(trainer.train_chunk)
     t_start = time.perf_counter()
     state = jax.jit(trainer.init)(jax.random.PRNGKey(config.seed))
     rows: list[dict] = []
     if resume and run.checkpoints.latest_step() is not None:
         step = run.checkpoints.latest_step()
-        state = restore_checkpoint(run.path, state, step)
+        state = trainer.place(restore_checkpoint(run.path, state, step))
         rows = run.keep_metrics_until(int(state.outer))
     elif not resume:
         run.keep_metrics_until(0)
@@ -218,4 +222,5 @@ def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, w
         "wall_clock_train_s": wall_train,
         "compile_s": compile_s,
         "wall_clock_s": wall,
+        "devices": 1 if trainer.mesh is None else trainer.mesh.size,
     }
