@@ -85,6 +85,14 @@ def test_bad_input_raises_clear_error(hopper, call, match):
         call(hopper)
 
 
+@pytest.mark.parametrize("task", ["hopper", "walker2d", "halfcheetah", "inverted_pendulum", "cartpole"])
+def test_all_set_is_valid_and_leaves_out_masses(task):
+    spec = make(task).param_spec
+    names = set(spec.select("all").names)
+    masses = {e.name for e in spec.entries if e.quantity == "mass"}
+    assert names == set(spec.names) - masses if task != "cartpole" else names == set(spec.names)
+
+
 def test_pole_length_and_mass_conflict():
     with pytest.raises(ValueError, match="set the same mass twice"):
         make("inverted_pendulum").parameters(["pole.length", "pole.mass"])

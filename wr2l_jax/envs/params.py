@@ -76,10 +76,15 @@ class ParamSpec:
         raise ValueError(f"unknown parameter {name!r} for task {self.task!r}; allowed: {', '.join(self.names)}")
 
     def resolve(self, names: str | Sequence[str]) -> tuple[str, ...]:
-        """Names of a named set (``"all"`` is every parameter), or an explicit list checked against the spec."""
+        """Names of a named set, or an explicit list checked against the spec.
+
+        ``"all"`` is every parameter except the masses of bodies that also have a density or length: such a
+        mass addresses the same quantity, so the two cannot be moved together; name masses explicitly to use them.
+        """
         if isinstance(names, str):
             if names == "all":
-                return self.names
+                shaped = {e.element for e in self.entries if e.quantity in ("density", "length")}
+                return tuple(e.name for e in self.entries if not (e.quantity == "mass" and e.element in shaped))
             if names in self.sets:
                 return tuple(self.sets[names])
             raise ValueError(
