@@ -37,10 +37,12 @@ def main() -> None:
     parser.add_argument("--tasks", nargs="*", default=list(TASKS))
     parser.add_argument("--profiles", nargs="*", default=["gym", "fast", "fastest"])
     parser.add_argument("--fidelity-only", action="store_true", help="skip the throughput grid")
+    parser.add_argument("--throughput-only", action="store_true", help="skip the fidelity comparison")
+    parser.add_argument("--batches", nargs="*", type=int, default=None, help="default 1024 4096 16384")
     parser.add_argument("--worlds", type=int, default=None, help="fidelity worlds (default 256; --quick 4)")
     parser.add_argument("--horizon", type=int, default=None, help="fidelity steps (default 1000; --quick 20)")
     args = parser.parse_args()
-    batches = (8, 16) if args.quick else (1024, 4096, 16384)
+    batches = tuple(args.batches or ((8, 16) if args.quick else (1024, 4096, 16384)))
     worlds = args.worlds or (4 if args.quick else 256)
     horizon = args.horizon or (20 if args.quick else 1000)
     print(f"device: {jax.devices()[0].device_kind}  jax {jax.__version__}", flush=True)
@@ -60,10 +62,11 @@ def main() -> None:
         print(f"{case.task:18s} {case.profile:8s} {case.batch:6d} {'per-world' if case.per_world_phi else 'shared':9s}"
               f" {sps:12,.0f} env-steps/s", flush=True)
 
-    programs = [fidelity_program(t, p, worlds, horizon) for t in args.tasks for p in args.profiles]
+    programs = [] if args.throughput_only else [fidelity_program(t, p, worlds, horizon) for t in args.tasks
+                                                for p in args.profiles]
     fid_compiled = compile_all(programs)
     fidelity = []
-    for i, t in enumerate(args.tasks):
+    for i, t in enumerate(args.tasks if programs else []):
         outs = {}
         for j, p in enumerate(args.profiles):
             fn, fargs, _ = fid_compiled[i * len(args.profiles) + j]
