@@ -170,22 +170,27 @@ def _between(x, lo, hi):
     return (lo < x) & (x < hi)
 
 
+def _paper_sets(bodies, joints, extra_densities=(), one_d=True) -> dict[str, tuple[str, ...]]:
+    """The paper's Table 1 for a locomotion task: ``1d`` torso density, ``2d`` + ground friction, ``high`` every
+    density, armature and damping plus the ground friction."""
+    high = (*(f"{b}.density" for b in (*bodies, *extra_densities)), *(f"{j}.armature" for j in joints),
+            *(f"{j}.damping" for j in joints), "ground.friction")
+    sets = {"1d": ("torso.density",)} if one_d else {}
+    return {**sets, "2d": ("torso.density", "ground.friction"), "high": high}
+
+
+_HOPPER_BODIES = ("torso", "thigh", "leg", "foot")
+_HOPPER_JOINTS = ("thigh_joint", "leg_joint", "foot_joint")
+
+
 class Hopper(_Locomotion):
     name = "hopper"
     obs_size = 11
     spec = GymSpec(
         xml="hopper.xml", frame_skip=4, reset_noise=5e-3,
         params=TaskParams(
-            bodies=("torso", "thigh", "leg", "foot"),
-            joints=("thigh_joint", "leg_joint", "foot_joint"),
-            ground_geom="floor", foot_geoms=("foot_geom",),
-            sets={
-                "1d": ("torso.density",),
-                "2d": ("torso.density", "ground.friction"),
-                "high": ("torso.density", "thigh.density", "leg.density", "foot.density",
-                         "thigh_joint.armature", "leg_joint.armature", "foot_joint.armature",
-                         "thigh_joint.damping", "leg_joint.damping", "foot_joint.damping", "ground.friction"),
-            },
+            bodies=_HOPPER_BODIES, joints=_HOPPER_JOINTS, ground_geom="floor", foot_geoms=("foot_geom",),
+            sets=_paper_sets(_HOPPER_BODIES, _HOPPER_JOINTS),
         ),
     )
 
@@ -206,13 +211,7 @@ class Walker2d(_Locomotion):
         xml="walker2d_v5.xml", frame_skip=4, reset_noise=5e-3,
         params=TaskParams(
             bodies=_WALKER_BODIES, joints=_WALKER_JOINTS, ground_geom="floor",
-            foot_geoms=("foot_geom", "foot_left_geom"),
-            sets={
-                "1d": ("torso.density",),
-                "2d": ("torso.density", "ground.friction"),
-                "high": (*(f"{b}.density" for b in _WALKER_BODIES), *(f"{j}.armature" for j in _WALKER_JOINTS),
-                         *(f"{j}.damping" for j in _WALKER_JOINTS), "ground.friction"),
-            },
+            foot_geoms=("foot_geom", "foot_left_geom"), sets=_paper_sets(_WALKER_BODIES, _WALKER_JOINTS),
         ),
     )
 
@@ -237,12 +236,7 @@ class HalfCheetah(_Locomotion):
         params=TaskParams(
             bodies=_CHEETAH_BODIES, joints=_CHEETAH_JOINTS, ground_geom="floor",
             foot_geoms=("bfoot", "ffoot"), geom_densities=("head",),
-            sets={
-                "2d": ("torso.density", "ground.friction"),
-                "high": (*(f"{b}.density" for b in _CHEETAH_BODIES), "head.density",
-                         *(f"{j}.armature" for j in _CHEETAH_JOINTS), *(f"{j}.damping" for j in _CHEETAH_JOINTS),
-                         "ground.friction"),
-            },
+            sets=_paper_sets(_CHEETAH_BODIES, _CHEETAH_JOINTS, extra_densities=("head",), one_d=False),
         ),
     )
 
