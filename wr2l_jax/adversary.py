@@ -28,6 +28,7 @@ from wr2l_jax.estimators import (
     concrete_float,
     smoothed_value_and_gradient,
 )
+from wr2l_jax.sharding import shard_batch
 
 Objective = Callable[[jax.Array, jax.Array], jax.Array]  # J(x [d], episode key) -> [] mean return
 
@@ -168,7 +169,7 @@ def _line_search(f, x, direction, slope, config: AdversaryConfig):
     backtracking from α = 1 already rules out steps that are too short.
     """
     alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=x.dtype)
-    points = jnp.concatenate([x[None], x + alphas[:, None] * direction])
+    points = shard_batch(jnp.concatenate([x[None], x + alphas[:, None] * direction]))
     values = jax.vmap(f)(points)
     current, trial = values[0], values[1:]
     accepted = (trial <= current + config.armijo * alphas * slope) & (slope < 0.0)

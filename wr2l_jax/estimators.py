@@ -17,6 +17,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from wr2l_jax.sharding import shard_batch
+
 ScalarFn = Callable[[jax.Array], jax.Array]
 
 
@@ -65,8 +67,8 @@ def _directions(key: jax.Array, num_samples: int, d: int, antithetic: bool, dtyp
 
 
 def _perturbed_values(f: ScalarFn, x: jax.Array, u: jax.Array, sigma) -> tuple[jax.Array, jax.Array]:
-    """``f`` at ``x + σu`` ``[n]`` and at ``x`` ``[]``, all in one vmapped call."""
-    points = jnp.concatenate([x + sigma * u, x[None]])
+    """``f`` at ``x + σu`` ``[n]`` and at ``x`` ``[]``, all in one vmapped call split over the active mesh."""
+    points = shard_batch(jnp.concatenate([x + sigma * u, x[None]]))
     values = jax.vmap(f)(points)
     return values[:-1], values[-1]
 

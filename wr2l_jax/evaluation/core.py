@@ -4,7 +4,8 @@ The systems are cut into fixed-size chunks (one compile, a host loop with a prog
 chunk :func:`wr2l_jax.episodes.episode_returns` is ``vmap``-ped over the batched models of
 :meth:`Parameterization.batch`, so a chunk of ``C`` systems × ``K`` episodes is ``C·K`` worlds stepped together.
 Every system uses the same key: common random numbers (the same reset states and policy noise on every system),
-so differences between systems are the dynamics' alone.
+so differences between systems are the dynamics' alone. With a device mesh each chunk's systems are split over its
+devices (:mod:`wr2l_jax.sharding`) and the policy is replicated.
 """
 
 from __future__ import annotations
@@ -17,11 +18,13 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh
 from tqdm.auto import tqdm
 
 from wr2l_jax.envs.base import Task
 from wr2l_jax.envs.params import Parameterization
 from wr2l_jax.episodes import PolicyFn, episode_returns
+from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
 
 # Worlds (systems × episodes) per chunk. Episodes carry only their state (no trajectory), so memory is this many
 # world states; 8,192 sits in the batch range where MJX throughput on one GPU saturates (DESIGN §3) and keeps
@@ -78,7 +81,7 @@ class Evaluator:
     """One compiled evaluation program for a task, parameterisation, policy architecture and episode shape.
 
     ``evaluator(params, phis, reference, key)`` runs it; build it once and call it for every policy of the same
-    architecture (its ``params`` are traced).
+    architecture (its ``params`` are traced). With ``mesh`` each chunk's systems are split over its devices.
     """
 
     task: Task
@@ -86,6 +89,7 @@ class Evaluator:
     act: ActFn
     episodes: int = 20
     max_steps: int = 1000
+    mesh: Mesh | None = None
 
     def __post_init__(self):
         for name in ("episodes", "max_steps"):
@@ -110,13 +114,21 @@ class Evaluator:
         phis = self.parameterization.validate(np.atleast_2d(phis))
         reference = self.parameterization.validate(reference).reshape(1, -1)
         rows = np.concatenate([reference, phis])  # φ0 rides in the first chunk: no separate compile
-        size = chunk_size or chunk_size_for(len(rows), self.episodes)
+        devices = 1 if self.mesh is None else self.mesh.size
+        if chunk_size:
+            check_divides(self.mesh, chunk_size, "chunk_size (systems per chunk)")
+        # The default chunk is rounded up to a multiple of the devices: the padding rows are φ0 again.
+        size = chunk_size or math.ceil(chunk_size_for(len(rows), self.episodes) / devices) * devices
         padded = np.concatenate([rows, np.repeat(reference, -len(rows) % size, axis=0)])
         dtype = jnp.result_type(float)
-        out = []
-        for start in tqdm(range(0, len(padded), size), disable=not progress, desc=desc, unit="chunk"):
-            chunk = jnp.asarray(padded[start:start + size], dtype)
-            out.append(np.asarray(self._chunk(params, chunk, key)))
+        with use_mesh(self.mesh):
+            # A restored policy (or a key) may sit on one device; the compiled chunks run on all of them.
+            params, key = replicate((params, key))
+            out = []
+            for start in tqdm(range(0, len(padded), size), disable=not progress, desc=desc, unit="chunk"):
+                # Placed before the call: the compiled chunk takes the layout of its input.
+                chunk = shard_batch(jnp.asarray(padded[start:start + size], dtype))
+                out.append(np.asarray(self._chunk(params, chunk, key)))
         returns = np.concatenate(out)[: len(rows)]
         return EvalResult(returns=returns[1:], nominal=returns[0])
 
@@ -124,14 +136,14 @@ class Evaluator:
 def evaluate(
     policy_fn: PolicyFn, task: Task, parameterization: Parameterization, phis: Any, key: jax.Array, *,
     reference: Any = None, episodes: int = 20, max_steps: int = 1000, chunk_size: int | None = None,
-    progress: bool = False,
+    progress: bool = False, mesh: Mesh | None = None,
 ) -> EvalResult:
     """Undiscounted returns of ``policy_fn(obs, key) -> action`` on the systems ``phis`` ``[S, d]``.
 
     ``episodes`` whole episodes of at most ``max_steps`` steps (and the task's own limit) per system; ``reference``
     (default ``parameterization.reference``) is φ0, evaluated alongside. One-off use; for many policies of one
-    architecture build an :class:`Evaluator` once.
+    architecture build an :class:`Evaluator` once. ``mesh`` splits the systems over its devices.
     """
-    evaluator = Evaluator(task, parameterization, lambda _, obs, k: policy_fn(obs, k), episodes, max_steps)
+    evaluator = Evaluator(task, parameterization, lambda _, obs, k: policy_fn(obs, k), episodes, max_steps, mesh)
     reference = parameterization.reference if reference is None else reference
     return evaluator((), phis, reference, key, chunk_size=chunk_size, progress=progress)

@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
+from jax.sharding import Mesh
 
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
 from wr2l_jax.evaluation.systems import TestSystems
@@ -90,10 +91,11 @@ def run_meta(run: LoadedRun) -> dict[str, Any]:
 
 def evaluate_runs(
     runs: Sequence[LoadedRun], build: Callable[[Any, dict[str, float]], TestSystems], key: jax.Array, *,
-    episodes: int, max_steps: int, chunk_size: int | None = None, progress: bool = False,
+    episodes: int, max_steps: int, chunk_size: int | None = None, progress: bool = False, mesh: Mesh | None = None,
 ) -> list[RunEvaluation]:
     """Each run on ``build(task, run.phi0)``, all with ``key``; runs of one env, solver profile and network shape
-    (and so the same systems' parameterisation) share one compiled :class:`Evaluator`."""
+    (and so the same systems' parameterisation) share one compiled :class:`Evaluator`, whose chunks of systems
+    are split over ``mesh``."""
     envs = sorted({r.config.env for r in runs})
     if len(envs) > 1:
         raise ValueError(f"runs of different tasks {envs} cannot be evaluated together; allowed: runs of one task")
@@ -104,7 +106,7 @@ def evaluate_runs(
         cache_key = (run.config.profile, run.config.ppo.static, systems.parameterization.names)
         if cache_key not in evaluators:
             evaluators[cache_key] = Evaluator(run.ppo.task, systems.parameterization, deterministic_act(run.ppo),
-                                              episodes, max_steps)
+                                              episodes, max_steps, mesh)
         result = evaluators[cache_key](run.state, systems.phis, systems.reference, key, chunk_size=chunk_size,
                                        progress=progress, desc=run.label)
         out.append(RunEvaluation(run_meta(run), systems, result))

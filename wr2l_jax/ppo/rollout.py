@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from wr2l_jax.envs.base import EnvState, Task
+from wr2l_jax.sharding import shard_batch
 
 
 class PolicyStep(NamedTuple):
@@ -106,7 +107,8 @@ def _tree_where(cond: jax.Array, on_true: Any, on_false: Any) -> Any:
 
 
 def reset_worlds(task: Task, model: Any, keys: jax.Array, model_axes: Any = None) -> EnvState:
-    """``[N]`` worlds reset with keys ``[N]``; ``metrics`` already has the structure a step gives it.
+    """``[N]`` worlds reset with keys ``[N]``, split over the active mesh (:mod:`wr2l_jax.sharding`); ``metrics``
+    already has the structure a step gives it.
 
     A task's reset may carry fewer diagnostics than its step, while a ``lax.scan`` carry needs one structure.
     """
@@ -116,7 +118,7 @@ def reset_worlds(task: Task, model: Any, keys: jax.Array, model_axes: Any = None
     else:
         action = jnp.zeros((keys.shape[0], task.action_size), jnp.float32)
     stepped = jax.eval_shape(jax.vmap(task.step, in_axes=(model_axes, 0, 0)), model, env, action)
-    return env.replace(metrics=jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), stepped.metrics))
+    return shard_batch(env.replace(metrics=jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), stepped.metrics)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,11 +132,11 @@ class Rollout:
 
     def reset(self, model: Any, key: jax.Array) -> RolloutState:
         """Start an episode in every world, each with its own reset key."""
-        return RolloutState(
+        return shard_batch(RolloutState(
             env=reset_worlds(self.task, model, jax.random.split(key, self.num_envs), self.model_axes),
             episode_return=jnp.zeros((self.num_envs,), jnp.float32),
             episode_length=jnp.zeros((self.num_envs,), jnp.int32),
-        )
+        ))
 
     def _step_world(self, model: Any, state: EnvState, action: jax.Array, fresh: EnvState):
         """One world: ``(stepped, carried)``, the step's outcome and the state to continue from (``fresh`` if done)."""
@@ -183,11 +185,12 @@ class Rollout:
                 return_sum=jnp.sum(done * episode_return),
                 length_sum=jnp.sum(done * episode_length),
             )
-            carry = RolloutState(
+            # Pinned each step so the scan carry keeps its layout over the mesh (propagation alone may gather it).
+            carry = shard_batch(RolloutState(
                 env=env,
                 episode_return=episode_return * (1.0 - done),
                 episode_length=jnp.where(done > 0, 0, episode_length),
-            )
+            ))
             return carry, (transition, ended)
 
         state, (transitions, ended) = jax.lax.scan(one_step, state, jax.random.split(key, self.num_steps))

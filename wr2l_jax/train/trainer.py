@@ -6,6 +6,10 @@ Phase I (the adversary moves φ inside the Wasserstein ball, θ fixed) then Phas
     state, metrics = trainer.train_chunk(state)      # config.chunk outer iterations; jit once, call repeatedly
     state, metrics = trainer.train(key)              # everything fused; vmap over keys or epsilon
 
+With a device mesh (``make_train(config, mesh)``, :mod:`wr2l_jax.sharding`) the PPO worlds and the adversary's
+perturbed points are split over the devices and the rest is replicated; the numbers are those of one device up to
+the order of float reductions.
+
 Outer iteration ``i`` draws its randomness from ``fold_in(state.key, i)``, so a run cut into chunks (or resumed
 from a checkpoint) reaches exactly the parameters of an uninterrupted run with the same seed.
 
@@ -22,6 +26,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from flax import struct
+from jax.sharding import Mesh
 
 from wr2l_jax.adversary import AdversaryConfig, AdversaryState, WassersteinBall, phase_one
 from wr2l_jax.coords import Coords
@@ -29,6 +34,7 @@ from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import make_positive_definite, smoothed_hessian
 from wr2l_jax.ppo.state import TrainState
 from wr2l_jax.ppo.train import PPO, make_ppo
+from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.wasserstein import collect_bucket, wasserstein_objective
 
@@ -56,13 +62,17 @@ class TrainerState:
 
 @dataclasses.dataclass(frozen=True)
 class Trainer:
-    """The compiled pieces of one configuration. ``init``, ``train_chunk`` and ``train`` are pure."""
+    """The compiled pieces of one configuration. ``init``, ``train_chunk`` and ``train`` are pure.
+
+    ``mesh`` (optional) is the device mesh their batches are split over; it is active while they are traced.
+    """
 
     config: TrainConfig
     task: Any
     coords: Coords
     ppo: PPO
     parameterization: Any
+    mesh: Mesh | None = None
 
     @property
     def nominal_model(self) -> Any:
@@ -96,7 +106,20 @@ class Trainer:
                               num_samples=cfg.hessian_samples)
         return WassersteinBall.from_coords(make_positive_definite(h0), self.coords), h0
 
+    def place(self, state: TrainerState) -> TrainerState:
+        """``state`` laid out on the mesh: the PPO worlds split along their batch axis, everything else (policy,
+        optimiser, φ, the ball) replicated. In traced code a constraint, on concrete arrays (a restored
+        checkpoint) a transfer; without a mesh, ``state`` itself."""
+        with use_mesh(self.mesh):
+            rollout = shard_batch(state.ppo.rollout)
+            rest = replicate(state.replace(ppo=state.ppo.replace(rollout=None)))
+        return rest.replace(ppo=rest.ppo.replace(rollout=rollout))
+
     def init(self, key: jax.Array, epsilon: jax.Array | float | None = None) -> TrainerState:
+        with use_mesh(self.mesh):
+            return self.place(self._init(key, epsilon))
+
+    def _init(self, key: jax.Array, epsilon: jax.Array | float | None) -> TrainerState:
         k_ball, k_ppo, k_run = jax.random.split(key, 3)
         if self.config.algo == "wr2l":
             ball, _ = self.estimate_ball(k_ball)
@@ -122,6 +145,10 @@ class Trainer:
 
     def outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
         """Phase I then Phase II; metrics are ``[]`` scalars of this iteration (see ``docs/api.md``)."""
+        with use_mesh(self.mesh):
+            return self._outer_iteration(state)
+
+    def _outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
         k_adv, k_ppo, k_eval = jax.random.split(jax.random.fold_in(state.key, state.outer), 3)
         if self.config.algo == "wr2l":
             adversary = self._phase_one(state, k_adv)
@@ -150,8 +177,8 @@ class Trainer:
             "stopped": ppo_state.stopped,
             **adv_metrics,
         }
-        new = state.replace(ppo=ppo_state, x=x, outer=state.outer + 1)
-        return new, metrics
+        # Pinned so the scan carry (and a chunk's output) keeps the layout ``place`` gave its input.
+        return self.place(state.replace(ppo=ppo_state, x=x, outer=state.outer + 1)), metrics
 
     def train_chunk(self, state: TrainerState) -> tuple[TrainerState, dict]:
         """``config.chunk`` outer iterations as a ``lax.scan``; metrics stacked to ``[chunk]``."""
@@ -163,12 +190,17 @@ class Trainer:
         return jax.lax.scan(lambda s, _: self.outer_iteration(s), state, None, length=self.config.outer_iterations)
 
 
-def make_train(config: TrainConfig) -> Trainer:
-    """The :class:`Trainer` of ``config``; ``jax.jit(trainer.train)`` is the fused research entry point."""
+def make_train(config: TrainConfig, mesh: Mesh | None = None) -> Trainer:
+    """The :class:`Trainer` of ``config``; ``jax.jit(trainer.train)`` is the fused research entry point.
+
+    With ``mesh`` (:func:`wr2l_jax.sharding.make_mesh`) the ``num_envs`` PPO worlds, which must divide over it,
+    and the perturbed points of every zero-order estimate are split over its devices.
+    """
+    check_divides(mesh, config.ppo.static.num_envs, "num_envs (PPO worlds)")
     task = config.task()
     parameterization = config.parameterization(task)
     coords = Coords.from_parameterization(parameterization, reference=parameterization.vector(dict(config.phi0)))
     return Trainer(config=config, task=task, coords=coords, ppo=make_ppo(config.ppo, task),
-                   parameterization=parameterization)
+                   parameterization=parameterization, mesh=mesh)
 
 
