@@ -9,6 +9,7 @@ import os
 import sys
 from collections.abc import Callable
 
+from wr2l_jax import sharding
 from wr2l_jax.bench_cli import add_bench
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.eval_cli import add_eval
@@ -52,6 +53,7 @@ def _add_params(sub) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
+    sharding.initialize_distributed()  # before anything touches a device
     import jax
 
     from wr2l_jax.train.config import preset
@@ -71,7 +73,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         config = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, epsilon=args.epsilon))
     out = args.out or os.path.join("runs", f"{config.env}-{config.algo}-{name}-seed{config.seed}")
     try:
-        summary = train_run(config, out, resume=args.resume)
+        summary = train_run(config, out, resume=args.resume, mesh=sharding.make_mesh(args.devices))
     except NonFiniteError as err:
         print(f"wr2l: training stopped: {err}; the last good checkpoint is kept in {out}", file=sys.stderr)
         return 3
@@ -90,6 +92,7 @@ def _add_train(sub) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run directory (default runs/ENV-ALGO-PRESET-seedS)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    sharding.add_devices_option(p)
     p.set_defaults(func=cmd_train)
 
 

@@ -13,6 +13,8 @@ import json
 import os
 import time
 
+from wr2l_jax import sharding
+
 
 def _systems_builder(args: argparse.Namespace):
     """``build(task, phi0) -> TestSystems`` for the one source of systems the arguments name."""
@@ -42,6 +44,7 @@ def _systems_builder(args: argparse.Namespace):
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    sharding.initialize_distributed()  # before anything touches a device
     import jax
 
     from wr2l_jax.evaluation.report import plot_systems, series_of, write_csv, write_json
@@ -51,12 +54,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for name in ("episodes", "max_steps"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} = {getattr(args, name)}; allowed: an integer >= 1")
+    mesh = sharding.make_mesh(args.devices)
     runs = [load_run(path) for path in args.runs]
     out = args.out or os.path.join(args.runs[0], "eval")
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
     evaluations = evaluate_runs(runs, build, jax.random.PRNGKey(args.seed), episodes=args.episodes,
-                                max_steps=args.max_steps, chunk_size=args.chunk_size, progress=True)
+                                max_steps=args.max_steps, chunk_size=args.chunk_size, progress=True, mesh=mesh)
     wall = time.perf_counter() - t0
     env = runs[0].config.env
     write_json(os.path.join(out, "eval.json"), evaluations, env=env, episodes=args.episodes, max_steps=args.max_steps)
@@ -90,4 +94,5 @@ def add_eval(sub) -> None:
     p.add_argument("--chunk-size", type=int, default=None, help="systems per compiled chunk (default: ~8k worlds)")
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' resets (common to every system)")
     p.add_argument("--out", default=None, help="output directory (default RUN_DIR/eval of the first run)")
+    sharding.add_devices_option(p)
     p.set_defaults(func=cmd_eval)
