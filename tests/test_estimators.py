@@ -115,3 +115,13 @@ def test_bad_sample_configs_raise(kwargs, match):
     for estimator in (smoothed_gradient, smoothed_hessian):
         with pytest.raises(ValueError, match=match):
             estimator(linear, X0, jax.random.PRNGKey(0), **kwargs)
+
+
+def test_hessian_in_batches_equals_one_batch():
+    """``batch_size`` bounds memory without changing the estimate (padding points are dropped)."""
+    a = jnp.array([[2.0, 0.3], [0.3, 1.0]])
+    f = lambda x: 0.5 * x @ a @ x + jnp.sin(x[0])
+    key = jax.random.PRNGKey(5)
+    whole = smoothed_hessian(f, jnp.zeros(2), key, sigma=0.1, num_samples=64)
+    batched = smoothed_hessian(f, jnp.zeros(2), key, sigma=0.1, num_samples=64, batch_size=7)
+    np.testing.assert_allclose(batched, whole, rtol=1e-5, atol=1e-6)

@@ -66,10 +66,23 @@ def _directions(key: jax.Array, num_samples: int, d: int, antithetic: bool, dtyp
     return jax.random.normal(key, (num_samples, d), dtype)
 
 
-def _perturbed_values(f: ScalarFn, x: jax.Array, u: jax.Array, sigma) -> tuple[jax.Array, jax.Array]:
-    """``f`` at ``x + σu`` ``[n]`` and at ``x`` ``[]``, all in one vmapped call split over the active mesh."""
-    points = shard_batch(jnp.concatenate([x + sigma * u, x[None]]))
-    values = jax.vmap(f)(points)
+def _perturbed_values(
+    f: ScalarFn, x: jax.Array, u: jax.Array, sigma, batch_size: int | None = None
+) -> tuple[jax.Array, jax.Array]:
+    """``f`` at ``x + σu`` ``[n]`` and at ``x`` ``[]``: one vmapped call split over the active mesh, or, with
+    ``batch_size``, a sequential ``lax.map`` over vmapped batches of that many points (memory: each point of the
+    Wasserstein term simulates a whole bucket of worlds)."""
+    points = jnp.concatenate([x + sigma * u, x[None]])
+    if batch_size is None or batch_size >= points.shape[0]:
+        return _split(jax.vmap(f)(shard_batch(points)))
+    n = points.shape[0]
+    padded = jnp.concatenate([points, jnp.broadcast_to(x, (-n % batch_size, x.shape[0]))])
+    batches = padded.reshape(-1, batch_size, x.shape[0])
+    values = jax.lax.map(lambda b: jax.vmap(f)(shard_batch(b)), batches).reshape(-1)[:n]
+    return _split(values)
+
+
+def _split(values: jax.Array) -> tuple[jax.Array, jax.Array]:
     return values[:-1], values[-1]
 
 
@@ -99,7 +112,8 @@ def smoothed_gradient(
 
 
 def smoothed_hessian(
-    f: ScalarFn, phi0: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True
+    f: ScalarFn, phi0: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True,
+    batch_size: int | None = None,
 ) -> jax.Array:
     """``[d, d]`` Proposition 2: ``∇²f_σ(x0) = (1/σ²) E_u[(f(x0 + σu) − b)(u uᵀ − I)]`` at normalised ``phi0`` ``[d]``.
 
@@ -107,12 +121,13 @@ def smoothed_hessian(
     is its variance-reduced form: antithetic pairs ``x0 ± σu`` (the odd-order terms of ``f``, the gradient among
     them, cancel within a pair) and the baseline ``b = f(x0)`` (unbiased since ``E[u uᵀ − I] = 0``), ``num_samples
     + 1`` evaluations. Both are unbiased for the smoothed Hessian and exact in expectation for quadratics. The result
-    is symmetric but, being an estimate, may be indefinite: see :func:`make_positive_definite`.
+    is symmetric but, being an estimate, may be indefinite: see :func:`make_positive_definite`. ``batch_size``
+    evaluates ``f`` that many points at a time (same result, bounded memory).
     """
     check_sample_config(sigma=sigma, num_samples=num_samples, antithetic=antithetic)
     d = phi0.shape[0]
     u = _directions(key, num_samples, d, antithetic, phi0.dtype)
-    values, at_x = _perturbed_values(f, phi0, u, sigma)
+    values, at_x = _perturbed_values(f, phi0, u, sigma, batch_size)
     weights = values - at_x if antithetic else values
     outer = jnp.einsum("n,ni,nj->ij", weights, u, u) / num_samples
     hessian = (outer - jnp.mean(weights) * jnp.eye(d, dtype=phi0.dtype)) / sigma**2

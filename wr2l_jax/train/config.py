@@ -40,6 +40,8 @@ class WR2LConfig:
       episode_steps: step cap of those episodes.
       hessian_sigma: σ of the zero-order H0 estimate (Prop. 2).
       hessian_samples: samples of that estimate (done once, at φ0).
+      hessian_batch: samples evaluated at once (each simulates the whole bucket: memory scales with
+        ``hessian_batch · bucket_envs · bucket_steps`` worlds).
       bucket_envs, bucket_steps: the (s, a) bucket, collected once at φ0 with a uniform random policy.
     """
 
@@ -52,6 +54,7 @@ class WR2LConfig:
     episode_steps: int = 1000
     hessian_sigma: float = 0.05
     hessian_samples: int = 4096
+    hessian_batch: int = 256
     bucket_envs: int = 64
     bucket_steps: int = 16
 
@@ -63,7 +66,7 @@ class WR2LConfig:
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 2 and v % 2 == 0,
                    "an even integer >= 2 (antithetic pairs)")
         for name in ("adversary_iterations", "step_sizes", "episodes", "episode_steps", "bucket_envs",
-                     "bucket_steps"):
+                     "bucket_steps", "hessian_batch"):
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
 
 

@@ -103,7 +103,7 @@ class Trainer:
                                 num_steps=cfg.bucket_steps)
         w = wasserstein_objective(self.task, self.parameterization, self.coords, bucket)
         h0 = smoothed_hessian(w, jnp.zeros(self.parameterization.size), k_hessian, sigma=cfg.hessian_sigma,
-                              num_samples=cfg.hessian_samples)
+                              num_samples=cfg.hessian_samples, batch_size=cfg.hessian_batch)
         return WassersteinBall.from_coords(make_positive_definite(h0), self.coords), h0
 
     def place(self, state: TrainerState) -> TrainerState:
