@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from wr2l_jax.evaluation.core import summarize
-from wr2l_jax.evaluation.report import Series
+from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, evaluate_runs, load_run
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_run
@@ -113,6 +113,16 @@ def evaluate_groups(
                                 episodes=s.size.episodes, max_steps=s.size.max_steps, progress=True)
     by_path = dict(zip(paths, evaluations, strict=True))
     return {label: [by_path[p] for p in ps] for label, ps in groups.items()}
+
+
+def evaluate_and_plot(
+    groups: dict[str, Sequence[str]], build: Callable, s: Setup, png_name: str, title: str
+) -> dict[str, list[RunEvaluation]]:
+    """:func:`evaluate_groups`, then one plot of every group's seed-mean in ``s.out/png_name``."""
+    results = evaluate_groups(groups, build, s)
+    systems = next(iter(results.values()))[0].systems
+    plot_systems(os.path.join(s.out, png_name), systems, [seed_series(k, v) for k, v in results.items()], title=title)
+    return results
 
 
 def seed_series(label: str, evaluations: Sequence[RunEvaluation]) -> Series:

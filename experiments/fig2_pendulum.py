@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import os
 
-from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, write_markdown
+from common import ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
 
-from wr2l_jax.evaluation.report import plot_systems
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 
@@ -28,13 +27,12 @@ def main() -> None:
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
     groups = {algo: [ensure_run(s, env, algo, seed, params="1d") for seed in s.seeds] for algo in ("wr2l", "ppo")}
     sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
-    results = evaluate_groups(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s)
-    systems = next(iter(results.values()))[0].systems
-    plot = plot_systems(os.path.join(s.out, f"fig2_{env}_pole_length.png"), systems,
-                        [seed_series(k, v) for k, v in results.items()], title=f"{env}: pole length")
+    png = f"fig2_{env}_pole_length.png"
+    results = evaluate_and_plot(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png,
+                                f"{env}: pole length")
     notes = (f"{env}, preset `{s.preset}`, pole length {sweep.low}–{sweep.high} m ({sweep.num} systems), "
              f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
-             f"Mean ± std over seeds. Plot: `{os.path.basename(plot)}`.")
+             f"Mean ± std over seeds. Plot: `{png}`.")
     write_markdown(os.path.join(s.out, f"fig2_{env}.md"), "Fig. 2: pole length", notes,
                    [(f"{env} pole length sweep", table_rows(results))])
 

@@ -12,9 +12,8 @@ from __future__ import annotations
 
 import os
 
-from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, write_markdown
+from common import ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
 
-from wr2l_jax.evaluation.report import plot_systems
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 ENVS = ("hopper", "walker2d")
@@ -30,11 +29,10 @@ def main() -> None:
     sections = []
     for env in envs:
         groups = {algo: [ensure_run(s, env, algo, seed, params="1d") for seed in s.seeds] for algo in ("wr2l", "ppo")}
-        results = evaluate_groups(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s)
-        systems = next(iter(results.values()))[0].systems
-        plot_systems(os.path.join(s.out, f"fig3_{env}_torso_density.png"), systems,
-                     [seed_series(k, v) for k, v in results.items()], title=f"{env}: torso density")
-        sections.append((f"{env} (plot `fig3_{env}_torso_density.png`)", table_rows(results)))
+        png = f"fig3_{env}_torso_density.png"
+        results = evaluate_and_plot(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png,
+                                    f"{env}: torso density")
+        sections.append((f"{env} (plot `{png}`)", table_rows(results)))
     notes = (f"Preset `{s.preset}`; torso density {sweep.low:g}–{sweep.high:g} kg/m³ ({sweep.num} systems), "
              f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
              f"Mean ± std over seeds.")

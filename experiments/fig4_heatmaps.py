@@ -15,9 +15,8 @@ from __future__ import annotations
 
 import os
 
-from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, with_epsilon, write_markdown
+from common import ensure_run, evaluate_and_plot, parser, setup, table_rows, with_epsilon, write_markdown
 
-from wr2l_jax.evaluation.report import plot_systems
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 PAPER_EPSILONS = {"hopper": (0.003, 0.015), "walker2d": (0.1, 1.0), "halfcheetah": (0.005, 0.03)}
@@ -51,11 +50,9 @@ def main() -> None:
         for eps in epsilons:
             groups[f"wr2l ε = {eps:g}"] = [ensure_run(s, env, "wr2l", seed, params="2d",
                                                       **with_epsilon(env, s.preset, eps)) for seed in s.seeds]
-        results = evaluate_groups(groups, _systems(s.size.points), s)
-        systems = next(iter(results.values()))[0].systems
         name = f"fig4_{env}_density_friction.png"
-        plot_systems(os.path.join(s.out, name), systems, [seed_series(k, v) for k, v in results.items()],
-                     title=f"{env}: torso density × ground friction")
+        results = evaluate_and_plot(groups, _systems(s.size.points), s, name,
+                                    f"{env}: torso density × ground friction")
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
     notes = (f"Preset `{s.preset}`; each axis {RANGE[0]}–{RANGE[1]}× φ0 ({s.size.points}² systems), "
              f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import os
 
-from common import ensure_run, evaluate_groups, parser, seed_series, setup, table_rows, write_markdown
+from common import ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
 
-from wr2l_jax.evaluation.report import plot_systems
 from wr2l_jax.evaluation.systems import random_systems
 
 ENVS = ("hopper", "halfcheetah")
@@ -38,11 +37,9 @@ def main() -> None:
             "wr2l train 2d": [ensure_run(s, env, "wr2l", seed, params="2d") for seed in s.seeds],
             "wr2l train high": [ensure_run(s, env, "wr2l", seed, params="high") for seed in s.seeds],
         }
-        results = evaluate_groups(groups, build, s)
-        systems = next(iter(results.values()))[0].systems
         name = f"fig5_{env}_random_high.png"
-        plot_systems(os.path.join(s.out, name), systems, [seed_series(k, v) for k, v in results.items()],
-                     title=f"{env}: {num} random systems over the high set (±{args.scale:g} relative)")
+        results = evaluate_and_plot(groups, build, s, name,
+                                    f"{env}: {num} random systems over the high set (±{args.scale:g} relative)")
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
     notes = (f"Preset `{s.preset}`; {num} random systems, every `high` parameter φ0·(1 + {args.scale:g}·U[-1, 1]) "
              f"clipped to its bounds (seed {args.systems_seed}), {s.size.episodes} episodes of at most "
