@@ -15,26 +15,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import statistics
-import time
 
 import jax
 
 from wr2l_jax import sharding
+from wr2l_jax.bench.physics import median_seconds
 from wr2l_jax.evaluation import Evaluator, deterministic_act, random_systems
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.trainer import make_train
-
-
-def timed(fn, *args, repeats: int) -> float:
-    """Median seconds of ``repeats`` calls of ``fn(*args)`` after one untimed call (compile, first transfers)."""
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def measure(args: argparse.Namespace, devices: int) -> dict:
@@ -43,7 +31,7 @@ def measure(args: argparse.Namespace, devices: int) -> dict:
     trainer = make_train(config, mesh)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     chunk = jax.jit(trainer.train_chunk)
-    train_s = timed(chunk, state, repeats=args.repeats)
+    train_s, _ = median_seconds(chunk, (state,), args.repeats)
     simulated = config.env_steps_per_outer + trainer.eval_env_steps + \
         config.wr2l.adversary_iterations * trainer.adversary_steps_per_iteration  # Phase I at its iteration cap
 
@@ -51,7 +39,7 @@ def measure(args: argparse.Namespace, devices: int) -> dict:
     evaluator = Evaluator(trainer.task, systems.parameterization, deterministic_act(trainer.ppo), args.episodes,
                           args.max_steps, mesh)
     run_eval = lambda: evaluator(state.ppo, systems.phis, systems.reference, jax.random.PRNGKey(1))  # noqa: E731
-    eval_s = timed(run_eval, repeats=1)
+    eval_s, _ = median_seconds(run_eval, (), 1)
     eval_steps = (args.systems + 1) * args.episodes * args.max_steps  # φ0 rides along
     return {"devices": devices, "train_outer_s": train_s, "train_env_steps_per_s": config.env_steps_per_outer / train_s,
             "train_simulated_steps_per_s": simulated / train_s, "eval_s": eval_s,

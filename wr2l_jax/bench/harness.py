@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wr2l_jax.bench.cpu_pipeline import GYM_IDS, CpuPipeline, CpuRun, numpy_policy
-from wr2l_jax.bench.physics import ThroughputCase, compile_all, throughput_program
+from wr2l_jax.bench.physics import ThroughputCase, compile_all, median_seconds, throughput_program
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.episodes import episode_returns
 from wr2l_jax.estimators import smoothed_value_and_gradient
@@ -99,18 +99,6 @@ def bench_config(env: str | None = None, quick: bool = False, batch: int | None 
     return BenchConfig(env=env, quick=False, train=_training_config(env, False, batch), raw_tasks=raw_tasks,
                        raw_steps=50, eval_systems=1000, eval_episodes=20, eval_steps=1000, cpu_workers=cores,
                        cpu_envs_per_worker=4, cpu_eval_episodes=8, repeats=2, batch=batch)
-
-
-def median_seconds(compiled, args: tuple, repeats: int, warmup: bool = True) -> tuple[float, Any]:
-    """Median wall-clock of ``compiled(*args)`` over ``repeats`` calls (after a warm-up call), and the last output."""
-    if warmup:
-        jax.block_until_ready(compiled(*args))
-    times, out = [], None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
 
 
 # --- 1. raw MJX throughput ----------------------------------------------------------------------------------------

@@ -12,6 +12,7 @@ import dataclasses
 import functools
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -121,15 +122,22 @@ def compile_all(programs: Sequence[tuple[Callable, tuple]], workers: int = 8):
         return list(pool.map(compile_one, lowered))
 
 
-def time_compiled(compiled, args, case: ThroughputCase, repeats: int = 3) -> float:
-    """Median env-steps/s over ``repeats`` timed calls after one warm-up call."""
-    jax.block_until_ready(compiled(*args))
-    times = []
+def median_seconds(compiled, args: tuple, repeats: int, warmup: bool = True) -> tuple[float, Any]:
+    """Median wall-clock of ``compiled(*args)`` over ``repeats`` calls (after a warm-up call), and the last output."""
+    if warmup:
+        jax.block_until_ready(compiled(*args))
+    times, out = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
+        out = jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t0)
-    return case.batch * case.steps / float(np.median(times))
+    return float(np.median(times)), out
+
+
+def time_compiled(compiled, args, case: ThroughputCase, repeats: int = 3) -> float:
+    """Median env-steps/s over ``repeats`` timed calls after one warm-up call."""
+    seconds, _ = median_seconds(compiled, args, repeats)
+    return case.batch * case.steps / seconds
 
 
 def fidelity_program(task_name: str, profile: str, worlds: int, horizon: int) -> tuple[Callable, tuple]:
