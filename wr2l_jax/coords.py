@@ -73,3 +73,9 @@ class Coords:
     def clip(self, x: jax.Array) -> jax.Array:
         """``[..., d]`` x moved into the physical bounds, so perturbed samples never build an invalid model."""
         return jnp.clip(x, self.x_low, self.x_high)
+
+
+def model_at(parameterization: Parameterization, coords: Coords, base_model, x: jax.Array):
+    """The model at normalised parameters ``x`` ``[d]``, clipped into the physical bounds first so that perturbed
+    samples of an estimator never build an invalid model."""
+    return parameterization.apply(base_model, coords.to_physical(coords.clip(x)))

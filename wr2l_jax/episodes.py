@@ -13,7 +13,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from wr2l_jax.coords import Coords
+from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import Parameterization
 
@@ -75,7 +75,7 @@ def return_objective(
     """
 
     def objective(x: jax.Array, key: jax.Array) -> jax.Array:
-        model = parameterization.apply(task.base_model, coords.to_physical(coords.clip(x)))
+        model = model_at(parameterization, coords, task.base_model, x)
         return jnp.mean(episode_returns(task, model, policy_fn, key, num_episodes=num_episodes, max_steps=max_steps))
 
     return objective

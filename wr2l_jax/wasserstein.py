@@ -27,7 +27,7 @@ from flax import struct
 from ott.geometry import pointcloud
 from ott.tools import unreg
 
-from wr2l_jax.coords import Coords
+from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import Parameterization
 
@@ -101,7 +101,7 @@ def _successors_at(task: Task, parameterization: Parameterization, coords: Coord
     """``x [d] -> [B, n]`` scaled successors at normalised parameters (clipped into the physical bounds)."""
 
     def at(x: jax.Array) -> jax.Array:
-        model = parameterization.apply(task.base_model, coords.to_physical(coords.clip(x)))
+        model = model_at(parameterization, coords, task.base_model, x)
         return scaled_successors(task, model, bucket)
 
     return at

@@ -29,7 +29,7 @@ from flax import struct
 from jax.sharding import Mesh
 
 from wr2l_jax.adversary import AdversaryConfig, AdversaryState, WassersteinBall, phase_one
-from wr2l_jax.coords import Coords
+from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import make_positive_definite, smoothed_hessian
 from wr2l_jax.ppo.state import TrainState
@@ -81,7 +81,7 @@ class Trainer:
 
     def model_at(self, x: jax.Array) -> Any:
         """The model at normalised parameters ``x`` ``[d]``."""
-        return self.parameterization.apply(self.task.base_model, self.coords.to_physical(x))
+        return model_at(self.parameterization, self.coords, self.task.base_model, x)
 
     @property
     def adversary_steps_per_iteration(self) -> int:
