@@ -60,8 +60,14 @@ def test_training_steps_fractions_and_ratios(bench):
     assert t["ceiling_env_steps_per_s"] == ceiling
     assert t["ratio_to_ceiling"] == pytest.approx(t["env_steps_per_s"] / ceiling)
     assert bench["ratios"]["training_over_ceiling"] == t["ratio_to_ceiling"]
-    for name in ("phase_one_gradient_fraction", "phase_two_rollout_fraction", "h0_fraction_of_run"):
-        assert 0 < t[name] < 1.5, name  # medians of separate calls: a fraction, up to timing noise
+    # Medians of separate calls: their ratios are estimates that per-call overhead can push past 1 on a busy CPU,
+    # so what is checked is that each is computed from the recorded pieces, never a timing range.
+    pieces = t["pieces_s"]
+    assert t["phase_one_gradient_fraction"] == pytest.approx(
+        t["adversary_iterations_run"] * pieces["gradient"] / pieces["phase_one"])
+    assert t["phase_two_rollout_fraction"] == pytest.approx(c["ppo_iterations"] * pieces["rollout"] / pieces["ppo_run"])
+    assert t["h0_fraction_of_run"] == pytest.approx(
+        pieces["h0_estimate"] / (pieces["h0_estimate"] + c["outer_iterations"] * t["outer_iteration_s"]))
 
 
 def test_evaluation_counts_live_and_stepped_world_steps(bench):
