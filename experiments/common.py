@@ -1,11 +1,12 @@
 """Shared pieces of the paper-figure scripts: arguments, training (or reusing) runs, evaluating groups of seeds,
 aggregating over seeds, and the markdown table.
 
-Every script trains WR²L and the PPO baseline from the same :func:`wr2l_jax.train.config.preset` (so the same
-budget and seeds: ``--algo ppo`` only drops Phase I), evaluates each seed's deterministic policy on the same test
-systems with the same episode keys, and reports per algorithm the mean ± std over seeds of: the return at φ0, the
-mean over systems, the worst system, and the lower-10 % mean (CVaR10). Plots draw the mean over seeds of each
-system's return with the std over seeds as the band.
+Every script trains WR²L and the baselines from the same :func:`wr2l_jax.train.config.preset` (so the same
+budget and seeds: ``algo="ppo"`` only drops Phase I; ``algo="dr"``, domain randomisation, drops it too and runs
+every PPO world under its own random φ of the same parameter set), evaluates each seed's deterministic policy on
+the same test systems with the same episode keys, and reports per algorithm the mean ± std over seeds of: the
+return at φ0, the mean over systems, the worst system, and the lower-10 % mean (CVaR10). Plots draw the mean over
+seeds of each system's return with the std over seeds as the band.
 
 A run directory that already holds ``summary.json`` is reused, so an interrupted script picks up where it stopped
 and a paper run trained elsewhere can be dropped into ``--runs``.
@@ -29,6 +30,7 @@ from wr2l_jax.evaluation.runs import RunEvaluation, evaluate_runs, load_run
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_run
 
+BASELINES = ("ppo", "dr")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(REPO, "docs", "results")
 
@@ -58,6 +60,8 @@ def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
                                                 "a temporary directory for smoke)")
     p.add_argument("--out", default=None, help="where the table and PNGs go (default docs/results/ for paper, "
                                                "a temporary directory for smoke)")
+    p.add_argument("--baselines", nargs="*", choices=BASELINES, default=list(BASELINES),
+                   help="baselines trained beside WR²L (default: all); none: WR²L alone")
     return p
 
 
@@ -68,6 +72,7 @@ class Setup:
     runs: str
     out: str
     size: EvalSize
+    baselines: tuple[str, ...] = BASELINES
 
 
 def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
@@ -81,19 +86,25 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
         tmp = tempfile.mkdtemp(prefix="wr2l-smoke-")
         runs, out = args.runs or os.path.join(tmp, "runs"), args.out or os.path.join(tmp, "results")
     os.makedirs(out, exist_ok=True)
-    return Setup(args.preset, tuple(range(n)), runs, out, EVAL_SIZES[args.preset])
+    return Setup(args.preset, tuple(range(n)), runs, out, EVAL_SIZES[args.preset], tuple(args.baselines))
 
 
 def ensure_run(s: Setup, env: str, algo: str, seed: int, **overrides) -> str:
     """The run directory of one (env, algo, seed, overrides) under ``s.runs``; trained unless already finished."""
     config = preset(env, s.preset, algo=algo, seed=seed, **overrides)
     params = config.params if isinstance(config.params, str) else "-".join(config.params)
-    eps = f"-eps{config.wr2l.epsilon:g}" if algo == "wr2l" else ""
-    path = os.path.join(s.runs, f"{env}-{params}-{algo}{eps}-{s.preset}-seed{seed}")
+    detail = {"wr2l": f"-eps{config.wr2l.epsilon:g}", "dr": f"-r{config.randomize:g}"}.get(algo, "")
+    path = os.path.join(s.runs, f"{env}-{params}-{algo}{detail}-{s.preset}-seed{seed}")
     if not os.path.exists(os.path.join(path, "summary.json")):
         print(f"training {os.path.basename(path)}", file=sys.stderr)
         train_run(config, path, resume=os.path.exists(os.path.join(path, "config.json")))
     return path
+
+
+def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
+    """The run directories of the chosen baselines (label -> one per seed); DR randomises ``params``."""
+    labels = {"ppo": "ppo", "dr": f"dr ±{preset(env, s.preset).randomize:g}"}
+    return {labels[b]: [ensure_run(s, env, b, seed, params=params) for seed in s.seeds] for b in s.baselines}
 
 
 def with_epsilon(env: str, preset_name: str, epsilon: float) -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""Fig. 2 of the paper: return against pole length 0.3–3.0, WR²L vs PPO trained at the reference pole.
+"""Fig. 2 of the paper: return against pole length 0.3–3.0, WR²L vs PPO trained at the reference pole (and domain
+randomisation of the pole length).
 
     python experiments/fig2_pendulum.py --preset smoke            # CPU check, ~2 minutes, output in a temp dir
     python experiments/fig2_pendulum.py --preset paper --env inverted_pendulum   # GPU: docs/results/fig2_*
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 import os
 
-from common import ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
+from common import baseline_groups, ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
 
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
@@ -25,7 +26,8 @@ def main() -> None:
     args = p.parse_args()
     s = setup(args, smoke_seeds=2)
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
-    groups = {algo: [ensure_run(s, env, algo, seed, params="1d") for seed in s.seeds] for algo in ("wr2l", "ppo")}
+    groups = {"wr2l": [ensure_run(s, env, "wr2l", seed, params="1d") for seed in s.seeds],
+              **baseline_groups(s, env, "1d")}
     sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
     png = f"fig2_{env}_pole_length.png"
     results = evaluate_and_plot(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png,

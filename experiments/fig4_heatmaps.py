@@ -15,7 +15,16 @@ from __future__ import annotations
 
 import os
 
-from common import ensure_run, evaluate_and_plot, parser, setup, table_rows, with_epsilon, write_markdown
+from common import (
+    baseline_groups,
+    ensure_run,
+    evaluate_and_plot,
+    parser,
+    setup,
+    table_rows,
+    with_epsilon,
+    write_markdown,
+)
 
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
@@ -46,7 +55,7 @@ def main() -> None:
     sections = []
     for env in envs:
         epsilons = args.epsilons or (PAPER_EPSILONS[env] if s.preset == "paper" else PAPER_EPSILONS[env][:1])
-        groups = {"ppo (ε = 0)": [ensure_run(s, env, "ppo", seed, params="2d") for seed in s.seeds]}
+        groups = baseline_groups(s, env, "2d")
         for eps in epsilons:
             groups[f"wr2l ε = {eps:g}"] = [ensure_run(s, env, "wr2l", seed, params="2d",
                                                       **with_epsilon(env, s.preset, eps)) for seed in s.seeds]

@@ -1,5 +1,6 @@
 """Fig. 5 of the paper: returns on 1,000 random test systems varying every parameter of the ``high`` set, for PPO,
-WR²L trained on ``2d`` (train low, test high) and WR²L trained on ``high`` (train high, test high).
+WR²L trained on ``2d`` (train low, test high), WR²L trained on ``high`` (train high, test high) and domain
+randomisation over ``high`` (the sampling approach the paper argues against, EPOpt without its CVaR selection).
 
     python experiments/fig5_random_systems.py --preset smoke      # CPU check: hopper, 16 systems, 1 seed
     python experiments/fig5_random_systems.py --preset paper      # GPU: hopper and halfcheetah, 1,000 systems
@@ -13,7 +14,7 @@ from __future__ import annotations
 
 import os
 
-from common import ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
+from common import baseline_groups, ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
 
 from wr2l_jax.evaluation.systems import random_systems
 
@@ -33,9 +34,10 @@ def main() -> None:
     sections = []
     for env in envs:
         groups = {
-            "ppo": [ensure_run(s, env, "ppo", seed, params="2d") for seed in s.seeds],
             "wr2l train 2d": [ensure_run(s, env, "wr2l", seed, params="2d") for seed in s.seeds],
             "wr2l train high": [ensure_run(s, env, "wr2l", seed, params="high") for seed in s.seeds],
+            # DR samples the systems the test samples from (the high set), the setting the paper argues about.
+            **baseline_groups(s, env, "high"),
         }
         name = f"fig5_{env}_random_high.png"
         results = evaluate_and_plot(groups, build, s, name,

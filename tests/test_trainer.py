@@ -135,7 +135,9 @@ def test_hopper_smoke_run_checkpoints_and_restores(tmp_path):
         (lambda: preset("hopper", "smoke", params="3d"), "unknown parameter set '3d'"),
         (lambda: preset("hopper", "smoke", phi0={"torso.density": -1.0}), "outside its physical bounds"),
         (lambda: preset("hopper", "turbo"), "preset = 'turbo'; allowed: paper, smoke"),
-        (lambda: preset("hopper", "smoke", algo="sac"), "algo = 'sac'; allowed: wr2l, ppo"),
+        (lambda: preset("hopper", "smoke", algo="sac"), "algo = 'sac'; allowed: wr2l, ppo, dr"),
+        (lambda: preset("cartpole", "smoke", randomize=0.0), r"randomize = 0.0; allowed: a finite float > 0"),
+        (lambda: preset("cartpole", "smoke", randomize=float("nan")), r"randomize = nan; allowed"),
         (lambda: preset("humanoid", "smoke"), "env = 'humanoid'"),
     ],
 )
@@ -147,3 +149,37 @@ def test_config_errors(make, match):
 def test_existing_run_needs_resume(cartpole_run):
     with pytest.raises(ValueError, match="already holds a run; pass --resume"):
         train_run(CARTPOLE, cartpole_run[0], progress=False)
+
+
+def test_domain_randomisation_draws_one_phi_per_world_inside_its_box():
+    """Every world's model is the task's own model at a φ of the box φ0·(1 ± r), clipped into the bounds."""
+    r = 0.4
+    trainer = make_train(preset("cartpole", "smoke", algo="dr", params="2d", randomize=r))
+    models = jax.jit(trainer.world_models)(jax.random.PRNGKey(0))
+    length, cart_mass = 2.0 * np.asarray(models.pole_half_length), np.asarray(models.cart_mass)
+    n = trainer.config.ppo.static.num_envs
+    assert length.shape == cart_mass.shape == (n,)
+    ref = dict(zip(trainer.parameterization.names, np.asarray(trainer.coords.reference), strict=True))
+    for values, name in ((length, "pole.length"), (cart_mass, "cart.mass")):
+        assert np.all(np.abs(values / ref[name] - 1.0) <= r + 1e-6), name
+        assert len(np.unique(values)) == n, name  # independent draws per world
+    for world in range(n):
+        own = trainer.parameterization.apply(trainer.task.base_model, np.array([length[world], cart_mass[world]]))
+        chex.assert_trees_all_close(jax.tree.map(lambda leaf: leaf[world] if np.ndim(leaf) else leaf, models), own,
+                                    rtol=1e-6)
+    again = jax.jit(trainer.world_models)(jax.random.PRNGKey(1))
+    assert not np.allclose(again.pole_half_length, models.pole_half_length)  # redrawn with each key
+
+
+def test_domain_randomisation_trains_with_a_model_per_world():
+    """``algo="dr"`` on hopper (MJX): Phase I skipped, φ stays at φ0, PPO runs every world under its own model."""
+    config = preset("hopper", "smoke", algo="dr", outer_iterations=1, chunk=1)
+    trainer = make_train(config)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    state, metrics = jax.jit(trainer.train_chunk)(state)
+    assert int(state.ppo.env_steps) == config.env_steps_per_outer
+    np.testing.assert_array_equal(state.x, 0.0)
+    assert np.isnan(metrics["return_worst"]).all() and "adversary_env_steps" not in metrics
+    assert np.isfinite(metrics["return_nominal"]).all() and np.isfinite(metrics["policy_loss"]).all()
+    masses = trainer.world_models(jax.random.PRNGKey(2)).body_mass
+    assert masses.shape[0] == config.ppo.static.num_envs and np.ptp(np.asarray(masses)[:, 1]) > 0  # torso varies

@@ -13,6 +13,7 @@ from wr2l_jax import sharding
 from wr2l_jax.bench_cli import add_bench
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.eval_cli import add_eval
+from wr2l_jax.train.config import ALGOS
 
 
 def _params_rows(task, set_name: str | None) -> list[dict]:
@@ -66,6 +67,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             print("wr2l: no accelerator found: using the CPU-sized 'smoke' preset (--preset paper for the full run)",
                   file=sys.stderr)
     overrides = {"algo": args.algo, "seed": args.seed}
+    if args.randomize is not None:
+        overrides["randomize"] = args.randomize
     if args.params:
         overrides["params"] = args.params if "," not in args.params else tuple(args.params.split(","))
     config = preset(args.env, name, **overrides)
@@ -82,13 +85,16 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def _add_train(sub) -> None:
-    p = sub.add_parser("train", help="train WR2L (or the PPO baseline) and write a run directory")
+    p = sub.add_parser("train", help="train WR2L (or a baseline) and write a run directory")
     p.add_argument("--env", required=True, choices=TASK_NAMES)
-    p.add_argument("--algo", default="wr2l", choices=("wr2l", "ppo"))
+    p.add_argument("--algo", default="wr2l", choices=ALGOS,
+                   help="wr2l; ppo: PPO at phi0; dr: domain randomisation (PPO, every world at its own random phi)")
     p.add_argument("--preset", default=None, choices=("paper", "smoke"),
                    help="default: paper with an accelerator, smoke (CPU-sized, minutes) without")
     p.add_argument("--epsilon", type=float, default=None, help="radius of the Wasserstein ball")
     p.add_argument("--params", default=None, help="parameter set (1d, 2d, high, all) or comma-separated names")
+    p.add_argument("--randomize", type=float, default=None,
+                   help="with --algo dr: half-width of the uniform box of phi, relative to phi0 (default 0.5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run directory (default runs/ENV-ALGO-PRESET-seedS)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")

@@ -50,8 +50,8 @@ def deterministic_act(ppo: PPO):
 
 
 def run_label(config: TrainConfig) -> str:
-    eps = f" ε={config.wr2l.epsilon:g}" if config.algo == "wr2l" else ""
-    return f"{config.algo}{eps} seed {config.seed}"
+    detail = {"wr2l": f" ε={config.wr2l.epsilon:g}", "dr": f" ±{config.randomize:g}"}.get(config.algo, "")
+    return f"{config.algo}{detail} seed {config.seed}"
 
 
 def load_run(path: str) -> LoadedRun:

@@ -16,7 +16,7 @@ from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
 from wr2l_jax.ppo.presets import default_config
 
-ALGOS = ("wr2l", "ppo")
+ALGOS = ("wr2l", "ppo", "dr")
 PRESETS = ("paper", "smoke")
 
 
@@ -76,7 +76,9 @@ class TrainConfig:
 
     Attributes:
       env: task name (:data:`wr2l_jax.envs.TASK_NAMES`).
-      algo: ``wr2l``, or ``ppo`` (the baseline: PPO at φ0, no adversary; the same budget and seeds).
+      algo: ``wr2l``; ``ppo`` (the baseline: PPO at φ0, no adversary; the same budget and seeds); or ``dr``
+        (domain randomisation, EPOpt with its CVaR fraction at 1: PPO with every world under its own φ drawn
+        uniformly, see ``randomize``; the same budget and seeds).
       params: the parameters the adversary moves: a named set (``1d``, ``2d``, ``high``, ``all``) or names.
       phi0: reference values that differ from the model's (the paper: hopper/walker torso density 1750).
       profile: solver profile of the MJX tasks (ignored by ``cartpole``).
@@ -84,6 +86,9 @@ class TrainConfig:
       ppo_iterations: PPO iterations (Phase II) per outer iteration.
       chunk: outer iterations per ``train_chunk`` call (the host logs and checkpoints between chunks).
       seed: base PRNG seed.
+      randomize: with ``algo="dr"``, the half-width of the uniform box the worlds' φ are drawn from, in normalised
+        coordinates (0.5: every parameter within ±50 % of φ0, clipped to its physical bounds); redrawn for every
+        world at each outer iteration.
       ppo: PPO settings (its ``num_iterations`` is unused: the trainer sets the budget).
       wr2l: Phase I settings.
     """
@@ -97,6 +102,7 @@ class TrainConfig:
     ppo_iterations: int = 5
     chunk: int = 1
     seed: int = 0
+    randomize: float = 0.5
     ppo: PPOConfig = PPOConfig()
     wr2l: WR2LConfig = WR2LConfig()
 
@@ -111,6 +117,8 @@ class TrainConfig:
             raise ValueError(f"outer_iterations = {self.outer_iterations} is not divisible by chunk = {self.chunk}; "
                              f"allowed: a chunk that divides it")
         _check(self.seed, "seed", lambda v: isinstance(v, int) and v >= 0, "an integer >= 0")
+        _check(self.randomize, "randomize", lambda v: isinstance(v, int | float) and math.isfinite(v) and v > 0,
+               "a finite float > 0")
         parameterization = self.parameterization()  # raises on unknown names and sets
         parameterization.vector(dict(self.phi0))  # raises on unknown names and out-of-bounds values
 

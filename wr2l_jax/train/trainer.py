@@ -15,7 +15,9 @@ from a checkpoint) reaches exactly the parameters of an uninterrupted run with t
 
 The PPO worlds keep running across outer iterations: an episode that started under the previous worst case
 continues under the new one (the adversary moves φ a little each time), so long episodes are not cut short.
-With ``algo="ppo"`` Phase I is skipped and φ stays at φ0: the PPO baseline with the same budget and seeds.
+With ``algo="ppo"`` Phase I is skipped and φ stays at φ0: the PPO baseline with the same budget and seeds. With
+``algo="dr"`` (domain randomisation) Phase I is skipped too and every PPO world runs under its own φ, redrawn
+uniformly from the box ``[−randomize, randomize]^d`` around φ0 (normalised coordinates) at each outer iteration.
 """
 
 from __future__ import annotations
@@ -95,6 +97,15 @@ class Trainer:
         """Env steps simulated per outer iteration by the return-at-φ0 metric."""
         return self.config.wr2l.episodes * self.config.wr2l.episode_steps
 
+    def world_models(self, key: jax.Array) -> Any:
+        """Domain randomisation's models: one per PPO world (the perturbed fields ``[num_envs, ...]``), each at x
+        drawn uniformly from ``[−randomize, randomize]^d`` and clipped into the physical bounds."""
+        r = self.config.randomize
+        x = jax.random.uniform(key, (self.config.ppo.static.num_envs, self.parameterization.size), minval=-r,
+                               maxval=r)
+        models, _ = self.parameterization.batch(self.task.base_model, self.coords.to_physical(self.coords.clip(x)))
+        return models
+
     def estimate_ball(self, key: jax.Array) -> tuple[WassersteinBall, jax.Array]:
         """The ball around φ0 from the zero-order H0 of W (Prop. 2), made positive definite; and the raw H0."""
         cfg = self.config.wr2l
@@ -128,7 +139,8 @@ class Trainer:
             ball = WassersteinBall(center=jnp.zeros(d), hessian=jnp.eye(d), hessian_inv=jnp.eye(d),
                                    low=self.coords.x_low, high=self.coords.x_high)
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
-        return TrainerState(ppo=self.ppo.init(k_ppo, self.nominal_model), x=jnp.zeros(self.parameterization.size),
+        worlds = self.world_models(k_ball) if self.config.algo == "dr" else self.nominal_model
+        return TrainerState(ppo=self.ppo.init(k_ppo, worlds), x=jnp.zeros(self.parameterization.size),
                             ball=ball, epsilon=jnp.asarray(eps, jnp.float32), outer=jnp.zeros((), jnp.int32),
                             key=k_run)
 
@@ -157,7 +169,8 @@ class Trainer:
                            "adversary_env_steps": adversary.iteration * self.adversary_steps_per_iteration}
         else:
             x, worst_return, adv_metrics = state.x, jnp.asarray(jnp.nan), {}
-        ppo_state, ppo_metrics = self.ppo.run(state.ppo, self.model_at(x), k_ppo, self.config.ppo_iterations)
+        worlds = self.world_models(k_adv) if self.config.algo == "dr" else self.model_at(x)
+        ppo_state, ppo_metrics = self.ppo.run(state.ppo, worlds, k_ppo, self.config.ppo_iterations)
         cfg = self.config.wr2l
         nominal = jnp.mean(episode_returns(self.task, self.nominal_model, self.ppo.act_fn(ppo_state, False), k_eval,
                                            num_episodes=cfg.episodes, max_steps=cfg.episode_steps))
@@ -200,7 +213,9 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None) -> Trainer:
     task = config.task()
     parameterization = config.parameterization(task)
     coords = Coords.from_parameterization(parameterization, reference=parameterization.vector(dict(config.phi0)))
-    return Trainer(config=config, task=task, coords=coords, ppo=make_ppo(config.ppo, task),
+    # Domain randomisation batches only the fields φ writes, one φ per world; the others run every world at φ0.
+    model_axes = parameterization.batch(task.base_model, coords.reference[None])[1] if config.algo == "dr" else None
+    return Trainer(config=config, task=task, coords=coords, ppo=make_ppo(config.ppo, task, model_axes),
                    parameterization=parameterization, mesh=mesh)
 
 
