@@ -2,11 +2,11 @@
 aggregating over seeds, and the markdown table.
 
 Every script trains WR²L and the baselines from the same :func:`wr2l_jax.train.config.preset` (so the same
-budget and seeds: ``algo="ppo"`` only drops Phase I; ``algo="dr"``, domain randomisation, drops it too and runs
-every PPO world under its own random φ of the same parameter set), evaluates each seed's deterministic policy on
-the same test systems with the same episode keys, and reports per algorithm the mean ± std over seeds of: the
-return at φ0, the mean over systems, the worst system, and the lower-10 % mean (CVaR10). Plots draw the mean over
-seeds of each system's return with the std over seeds as the band.
+budget and seeds: ``algo="ppo"`` only drops Phase I; the sampling baselines ``dr`` and ``epopt`` drop it too and
+draw random systems of the same parameter set, :mod:`wr2l_jax.train.randomization`), evaluates each seed's
+deterministic policy on the same test systems with the same episode keys, and reports per algorithm the mean ±
+std over seeds of: the return at φ0, the mean over systems, the worst system, and the lower-10 % mean (CVaR10).
+Plots draw the mean over seeds of each system's return with the std over seeds as the band.
 
 A run directory that already holds ``summary.json`` is reused, so an interrupted script picks up where it stopped
 and a paper run trained elsewhere can be dropped into ``--runs``.
@@ -30,7 +30,7 @@ from wr2l_jax.evaluation.runs import RunEvaluation, evaluate_runs, load_run
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_run
 
-BASELINES = ("ppo", "dr")
+BASELINES = ("ppo", "dr", "epopt")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(REPO, "docs", "results")
 
@@ -93,7 +93,9 @@ def ensure_run(s: Setup, env: str, algo: str, seed: int, **overrides) -> str:
     """The run directory of one (env, algo, seed, overrides) under ``s.runs``; trained unless already finished."""
     config = preset(env, s.preset, algo=algo, seed=seed, **overrides)
     params = config.params if isinstance(config.params, str) else "-".join(config.params)
-    detail = {"wr2l": f"-eps{config.wr2l.epsilon:g}", "dr": f"-r{config.randomize:g}"}.get(algo, "")
+    r = config.randomization
+    detail = {"wr2l": f"-eps{config.wr2l.epsilon:g}", "dr": f"-r{r.half_width:g}",
+              "epopt": f"-r{r.half_width:g}-f{r.fraction:g}"}.get(algo, "")
     path = os.path.join(s.runs, f"{env}-{params}-{algo}{detail}-{s.preset}-seed{seed}")
     if not os.path.exists(os.path.join(path, "summary.json")):
         print(f"training {os.path.basename(path)}", file=sys.stderr)
@@ -103,7 +105,8 @@ def ensure_run(s: Setup, env: str, algo: str, seed: int, **overrides) -> str:
 
 def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
     """The run directories of the chosen baselines (label -> one per seed); DR randomises ``params``."""
-    labels = {"ppo": "ppo", "dr": f"dr ±{preset(env, s.preset).randomize:g}"}
+    r = preset(env, s.preset).randomization
+    labels = {"ppo": "ppo", "dr": f"dr ±{r.half_width:g}", "epopt": f"epopt ±{r.half_width:g} worst {r.fraction:g}"}
     return {labels[b]: [ensure_run(s, env, b, seed, params=params) for seed in s.seeds] for b in s.baselines}
 
 

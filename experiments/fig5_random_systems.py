@@ -1,6 +1,7 @@
 """Fig. 5 of the paper: returns on 1,000 random test systems varying every parameter of the ``high`` set, for PPO,
-WR²L trained on ``2d`` (train low, test high), WR²L trained on ``high`` (train high, test high) and domain
-randomisation over ``high`` (the sampling approach the paper argues against, EPOpt without its CVaR selection).
+WR²L trained on ``2d`` (train low, test high), WR²L trained on ``high`` (train high, test high), and the
+baselines; the sampling ones (domain randomisation, EPOpt) draw from ``high``, the approach the paper argues
+against in high dimensions.
 
     python experiments/fig5_random_systems.py --preset smoke      # CPU check: hopper, 16 systems, 1 seed
     python experiments/fig5_random_systems.py --preset paper      # GPU: hopper and halfcheetah, 1,000 systems
@@ -36,7 +37,7 @@ def main() -> None:
         groups = {
             "wr2l train 2d": [ensure_run(s, env, "wr2l", seed, params="2d") for seed in s.seeds],
             "wr2l train high": [ensure_run(s, env, "wr2l", seed, params="high") for seed in s.seeds],
-            # DR samples the systems the test samples from (the high set), the setting the paper argues about.
+            # The sampling baselines draw from the set the test varies, the setting the paper argues about.
             **baseline_groups(s, env, "high"),
         }
         name = f"fig5_{env}_random_high.png"

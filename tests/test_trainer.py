@@ -11,10 +11,13 @@ import textwrap
 
 import chex
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wr2l_jax.train.config import TrainConfig, WR2LConfig, preset
+from wr2l_jax.episodes import episode_returns
+from wr2l_jax.train.config import RandomizationConfig, TrainConfig, WR2LConfig, preset
+from wr2l_jax.train.randomization import num_selected, sample_box, worst_fraction
 from wr2l_jax.train.run import restore_checkpoint, train_run
 from wr2l_jax.train.trainer import make_train
 
@@ -135,9 +138,11 @@ def test_hopper_smoke_run_checkpoints_and_restores(tmp_path):
         (lambda: preset("hopper", "smoke", params="3d"), "unknown parameter set '3d'"),
         (lambda: preset("hopper", "smoke", phi0={"torso.density": -1.0}), "outside its physical bounds"),
         (lambda: preset("hopper", "turbo"), "preset = 'turbo'; allowed: paper, smoke"),
-        (lambda: preset("hopper", "smoke", algo="sac"), "algo = 'sac'; allowed: wr2l, ppo, dr"),
-        (lambda: preset("cartpole", "smoke", randomize=0.0), r"randomize = 0.0; allowed: a finite float > 0"),
-        (lambda: preset("cartpole", "smoke", randomize=float("nan")), r"randomize = nan; allowed"),
+        (lambda: preset("hopper", "smoke", algo="sac"), "algo = 'sac'; allowed: wr2l, ppo, dr, epopt"),
+        (lambda: RandomizationConfig(half_width=0.0), r"half_width = 0.0; allowed: a finite float > 0"),
+        (lambda: RandomizationConfig(half_width=float("nan")), r"half_width = nan; allowed"),
+        (lambda: RandomizationConfig(fraction=1.5), r"fraction = 1.5; allowed: a float in \(0, 1\]"),
+        (lambda: RandomizationConfig(candidates=0), r"candidates = 0; allowed: an integer >= 1"),
         (lambda: preset("humanoid", "smoke"), "env = 'humanoid'"),
     ],
 )
@@ -151,10 +156,16 @@ def test_existing_run_needs_resume(cartpole_run):
         train_run(CARTPOLE, cartpole_run[0], progress=False)
 
 
+def _world(models, i: int):
+    """World ``i``'s model out of a batch whose perturbed leaves carry the world axis (the others are shared)."""
+    return jax.tree.map(lambda leaf: leaf[i] if np.ndim(leaf) else leaf, models)
+
+
 def test_domain_randomisation_draws_one_phi_per_world_inside_its_box():
     """Every world's model is the task's own model at a φ of the box φ0·(1 ± r), clipped into the bounds."""
     r = 0.4
-    trainer = make_train(preset("cartpole", "smoke", algo="dr", params="2d", randomize=r))
+    trainer = make_train(preset("cartpole", "smoke", algo="dr", params="2d",
+                                randomization=RandomizationConfig(half_width=r)))
     models = jax.jit(trainer.world_models)(jax.random.PRNGKey(0))
     length, cart_mass = 2.0 * np.asarray(models.pole_half_length), np.asarray(models.cart_mass)
     n = trainer.config.ppo.static.num_envs
@@ -165,8 +176,7 @@ def test_domain_randomisation_draws_one_phi_per_world_inside_its_box():
         assert len(np.unique(values)) == n, name  # independent draws per world
     for world in range(n):
         own = trainer.parameterization.apply(trainer.task.base_model, np.array([length[world], cart_mass[world]]))
-        chex.assert_trees_all_close(jax.tree.map(lambda leaf: leaf[world] if np.ndim(leaf) else leaf, models), own,
-                                    rtol=1e-6)
+        chex.assert_trees_all_close(_world(models, world), own, rtol=1e-6)
     again = jax.jit(trainer.world_models)(jax.random.PRNGKey(1))
     assert not np.allclose(again.pole_half_length, models.pole_half_length)  # redrawn with each key
 
@@ -183,3 +193,46 @@ def test_domain_randomisation_trains_with_a_model_per_world():
     assert np.isfinite(metrics["return_nominal"]).all() and np.isfinite(metrics["policy_loss"]).all()
     masses = trainer.world_models(jax.random.PRNGKey(2)).body_mass
     assert masses.shape[0] == config.ppo.static.num_envs and np.ptp(np.asarray(masses)[:, 1]) > 0  # torso varies
+
+
+def test_worst_fraction_picks_the_lowest_scores_and_cycles_them_over_the_worlds():
+    scores = jnp.array([5.0, 1.0, 3.0, 0.0, 4.0])
+    xs = jnp.arange(10.0).reshape(5, 2)
+    world_xs, selected = worst_fraction(scores, xs, 0.4, num_worlds=5)
+    np.testing.assert_array_equal(selected, [3, 1])
+    np.testing.assert_array_equal(world_xs, xs[np.array([3, 1, 3, 1, 3])])
+    assert [num_selected(f, 64) for f in (0.1, 1e-6, 0.5, 1.0)] == [7, 1, 32, 64]
+
+
+def test_sample_box_stays_inside_the_box_and_the_physical_bounds():
+    trainer = make_train(preset("cartpole", "smoke", algo="dr", params="2d"))
+    xs = np.asarray(sample_box(jax.random.PRNGKey(0), 4096, trainer.coords, 2.0))
+    low, high = np.asarray(trainer.coords.x_low), np.asarray(trainer.coords.x_high)
+    assert np.all(xs >= np.maximum(-2.0, low) - 1e-6) and np.all(xs <= np.minimum(2.0, high) + 1e-6)
+    assert xs[:, 0].min() == pytest.approx(low[0])  # pole length 0.05 m: the box reaches past it, so it is clipped
+
+
+def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
+    config = preset("cartpole", "smoke", algo="epopt", params="1d", outer_iterations=2, chunk=2,
+                    randomization=RandomizationConfig(half_width=0.9, fraction=0.25, candidates=8))
+    trainer = make_train(config)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    key = jax.random.PRNGKey(7)
+    selection = jax.jit(trainer.epopt_selection)(state.ppo, key)
+    # Each candidate scored on its own, through the task's own model and whole episodes, with the shared key.
+    _, k_score = jax.random.split(key)
+    act = trainer.ppo.act_fn(state.ppo, False)
+    wr2l = config.wr2l
+    expected = [np.mean(episode_returns(trainer.task, trainer.parameterization.apply(
+        trainer.task.base_model, trainer.coords.to_physical(x)), act, k_score, num_episodes=wr2l.episodes,
+        max_steps=wr2l.episode_steps)) for x in np.asarray(selection.candidates)]
+    np.testing.assert_allclose(selection.scores, expected, rtol=1e-5)
+    assert set(np.asarray(selection.selected).tolist()) == set(np.argsort(expected, kind="stable")[:2].tolist())
+    worlds = trainer.models_at(selection.world_xs)
+    chosen = 2.0 * np.asarray(trainer.models_at(selection.candidates[selection.selected]).pole_half_length)
+    assert set(np.round(2.0 * np.asarray(worlds.pole_half_length), 5)) == set(np.round(chosen, 5))
+
+    state, metrics = jax.jit(trainer.train_chunk)(state)
+    assert int(state.ppo.env_steps) == 2 * config.env_steps_per_outer
+    np.testing.assert_array_equal(metrics["adversary_env_steps"], 8 * wr2l.episodes * wr2l.episode_steps)
+    assert np.all(metrics["epopt_cvar"] >= metrics["return_worst"]) and np.isfinite(metrics["policy_loss"]).all()

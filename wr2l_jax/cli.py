@@ -67,11 +67,13 @@ def cmd_train(args: argparse.Namespace) -> int:
             print("wr2l: no accelerator found: using the CPU-sized 'smoke' preset (--preset paper for the full run)",
                   file=sys.stderr)
     overrides = {"algo": args.algo, "seed": args.seed}
-    if args.randomize is not None:
-        overrides["randomize"] = args.randomize
+    sampling = {name: value for name, value in (("half_width", args.randomize), ("fraction", args.epopt_fraction),
+                                                 ("candidates", args.epopt_candidates)) if value is not None}
     if args.params:
         overrides["params"] = args.params if "," not in args.params else tuple(args.params.split(","))
     config = preset(args.env, name, **overrides)
+    if sampling:
+        config = dataclasses.replace(config, randomization=dataclasses.replace(config.randomization, **sampling))
     if args.epsilon is not None:
         config = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, epsilon=args.epsilon))
     out = args.out or os.path.join("runs", f"{config.env}-{config.algo}-{name}-seed{config.seed}")
@@ -88,13 +90,18 @@ def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train WR2L (or a baseline) and write a run directory")
     p.add_argument("--env", required=True, choices=TASK_NAMES)
     p.add_argument("--algo", default="wr2l", choices=ALGOS,
-                   help="wr2l; ppo: PPO at phi0; dr: domain randomisation (PPO, every world at its own random phi)")
+                   help="wr2l; ppo: PPO at phi0; dr: domain randomisation (every PPO world at its own random phi); "
+                        "epopt: PPO on the worst-scoring fraction of random systems")
     p.add_argument("--preset", default=None, choices=("paper", "smoke"),
                    help="default: paper with an accelerator, smoke (CPU-sized, minutes) without")
     p.add_argument("--epsilon", type=float, default=None, help="radius of the Wasserstein ball")
     p.add_argument("--params", default=None, help="parameter set (1d, 2d, high, all) or comma-separated names")
     p.add_argument("--randomize", type=float, default=None,
-                   help="with --algo dr: half-width of the uniform box of phi, relative to phi0 (default 0.5)")
+                   help="dr/epopt: half-width of the box of random phi, relative to phi0 (default 0.5)")
+    p.add_argument("--epopt-fraction", type=float, default=None,
+                   help="epopt: the worst fraction of the candidates PPO trains on (default 0.1)")
+    p.add_argument("--epopt-candidates", type=int, default=None,
+                   help="epopt: random systems scored per outer iteration (default 64)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run directory (default runs/ENV-ALGO-PRESET-seedS)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")

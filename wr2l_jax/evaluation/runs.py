@@ -50,7 +50,9 @@ def deterministic_act(ppo: PPO):
 
 
 def run_label(config: TrainConfig) -> str:
-    detail = {"wr2l": f" ε={config.wr2l.epsilon:g}", "dr": f" ±{config.randomize:g}"}.get(config.algo, "")
+    r = config.randomization
+    detail = {"wr2l": f" ε={config.wr2l.epsilon:g}", "dr": f" ±{r.half_width:g}",
+              "epopt": f" ±{r.half_width:g} worst {r.fraction:g}"}.get(config.algo, "")
     return f"{config.algo}{detail} seed {config.seed}"
 
 

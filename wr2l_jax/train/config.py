@@ -16,7 +16,7 @@ from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
 from wr2l_jax.ppo.presets import default_config
 
-ALGOS = ("wr2l", "ppo", "dr")
+ALGOS = ("wr2l", "ppo", "dr", "epopt")
 PRESETS = ("paper", "smoke")
 
 
@@ -71,14 +71,37 @@ class WR2LConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class RandomizationConfig:
+    """The random systems of the sampling baselines (``algo="dr"`` and ``algo="epopt"``), redrawn at every outer
+    iteration.
+
+    Attributes:
+      half_width: r > 0 of the uniform box ``[−r, r]^d`` around φ0 in normalised coordinates (0.5: every
+        parameter within ±50 % of φ0), clipped to the physical bounds.
+      fraction: EPOpt's CVaR fraction in (0, 1]: PPO trains on the worst ``ceil(fraction · candidates)``.
+      candidates: systems EPOpt draws and scores (each by ``WR2LConfig.episodes`` episodes of ``episode_steps``).
+    """
+
+    half_width: float = 0.5
+    fraction: float = 0.1
+    candidates: int = 64
+
+    def __post_init__(self):
+        _check(self.half_width, "half_width", lambda v: isinstance(v, int | float) and math.isfinite(v) and v > 0,
+               "a finite float > 0")
+        _check(self.fraction, "fraction", lambda v: isinstance(v, int | float) and 0 < v <= 1, "a float in (0, 1]")
+        _check(self.candidates, "candidates", lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
+
+
+@dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """One run.
 
     Attributes:
       env: task name (:data:`wr2l_jax.envs.TASK_NAMES`).
-      algo: ``wr2l``; ``ppo`` (the baseline: PPO at φ0, no adversary; the same budget and seeds); or ``dr``
-        (domain randomisation, EPOpt with its CVaR fraction at 1: PPO with every world under its own φ drawn
-        uniformly, see ``randomize``; the same budget and seeds).
+      algo: ``wr2l``; or a baseline with the same PPO budget and seeds: ``ppo`` (PPO at φ0, no adversary), ``dr``
+        (domain randomisation: every PPO world under its own random φ) or ``epopt`` (PPO on the worst-scoring
+        fraction of random systems); see :mod:`wr2l_jax.train.randomization` and ``randomization``.
       params: the parameters the adversary moves: a named set (``1d``, ``2d``, ``high``, ``all``) or names.
       phi0: reference values that differ from the model's (the paper: hopper/walker torso density 1750).
       profile: solver profile of the MJX tasks (ignored by ``cartpole``).
@@ -86,9 +109,7 @@ class TrainConfig:
       ppo_iterations: PPO iterations (Phase II) per outer iteration.
       chunk: outer iterations per ``train_chunk`` call (the host logs and checkpoints between chunks).
       seed: base PRNG seed.
-      randomize: with ``algo="dr"``, the half-width of the uniform box the worlds' φ are drawn from, in normalised
-        coordinates (0.5: every parameter within ±50 % of φ0, clipped to its physical bounds); redrawn for every
-        world at each outer iteration.
+      randomization: the random systems of ``dr`` and ``epopt`` (unused by the others).
       ppo: PPO settings (its ``num_iterations`` is unused: the trainer sets the budget).
       wr2l: Phase I settings.
     """
@@ -102,7 +123,7 @@ class TrainConfig:
     ppo_iterations: int = 5
     chunk: int = 1
     seed: int = 0
-    randomize: float = 0.5
+    randomization: RandomizationConfig = RandomizationConfig()
     ppo: PPOConfig = PPOConfig()
     wr2l: WR2LConfig = WR2LConfig()
 
@@ -117,8 +138,6 @@ class TrainConfig:
             raise ValueError(f"outer_iterations = {self.outer_iterations} is not divisible by chunk = {self.chunk}; "
                              f"allowed: a chunk that divides it")
         _check(self.seed, "seed", lambda v: isinstance(v, int) and v >= 0, "an integer >= 0")
-        _check(self.randomize, "randomize", lambda v: isinstance(v, int | float) and math.isfinite(v) and v > 0,
-               "a finite float > 0")
         parameterization = self.parameterization()  # raises on unknown names and sets
         parameterization.vector(dict(self.phi0))  # raises on unknown names and out-of-bounds values
 
@@ -144,8 +163,9 @@ class TrainConfig:
         """The inverse of :meth:`to_json` (a ``config.json`` of a run directory)."""
         data = dict(data)
         ppo, wr2l, params = data.pop("ppo"), data.pop("wr2l"), data.pop("params")
+        randomization = RandomizationConfig(**data.pop("randomization", {}))
         static = {k: tuple(v) if isinstance(v, list) else v for k, v in ppo["static"].items()}
-        return cls(**data, params=params if isinstance(params, str) else tuple(params),
+        return cls(**data, params=params if isinstance(params, str) else tuple(params), randomization=randomization,
                    ppo=PPOConfig(PPOStatic(**static), PPOHyper(**ppo["hyper"])), wr2l=WR2LConfig(**wr2l))
 
     def dumps(self) -> str:

@@ -15,15 +15,16 @@ from a checkpoint) reaches exactly the parameters of an uninterrupted run with t
 
 The PPO worlds keep running across outer iterations: an episode that started under the previous worst case
 continues under the new one (the adversary moves φ a little each time), so long episodes are not cut short.
-With ``algo="ppo"`` Phase I is skipped and φ stays at φ0: the PPO baseline with the same budget and seeds. With
-``algo="dr"`` (domain randomisation) Phase I is skipped too and every PPO world runs under its own φ, redrawn
-uniformly from the box ``[−randomize, randomize]^d`` around φ0 (normalised coordinates) at each outer iteration.
+The baselines keep the same PPO budget and seeds. With ``algo="ppo"`` Phase I is skipped and φ stays at φ0. The
+sampling baselines (:mod:`wr2l_jax.train.randomization`) skip it too and redraw random systems at each outer
+iteration instead: ``algo="dr"`` runs every PPO world under its own draw, ``algo="epopt"`` under the worst-scoring
+fraction of its draws.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -38,6 +39,7 @@ from wr2l_jax.ppo.state import TrainState
 from wr2l_jax.ppo.train import PPO, make_ppo
 from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
 from wr2l_jax.train.config import TrainConfig
+from wr2l_jax.train.randomization import sample_box, worst_fraction
 from wr2l_jax.wasserstein import collect_bucket, wasserstein_objective
 
 
@@ -60,6 +62,22 @@ class TrainerState:
     epsilon: jax.Array
     outer: jax.Array
     key: jax.Array
+
+
+class EPOptSelection(NamedTuple):
+    """One outer iteration's EPOpt draw.
+
+    Attributes:
+      candidates: ``[n, d]`` normalised systems drawn from the box.
+      scores: ``[n]`` the current policy's mean return under each.
+      selected: ``[k]`` indices of the worst ``k``, worst first.
+      world_xs: ``[num_envs, d]`` the selected systems cycled over the PPO worlds.
+    """
+
+    candidates: jax.Array
+    scores: jax.Array
+    selected: jax.Array
+    world_xs: jax.Array
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,14 +115,31 @@ class Trainer:
         """Env steps simulated per outer iteration by the return-at-φ0 metric."""
         return self.config.wr2l.episodes * self.config.wr2l.episode_steps
 
+    def models_at(self, xs: jax.Array) -> Any:
+        """One model per row of ``xs`` ``[n, d]`` (normalised, in bounds): only the fields φ writes get the
+        ``[n, ...]`` axis, as the PPO worlds of ``dr`` and ``epopt`` expect."""
+        return self.parameterization.batch(self.task.base_model, self.coords.to_physical(xs))[0]
+
     def world_models(self, key: jax.Array) -> Any:
-        """Domain randomisation's models: one per PPO world (the perturbed fields ``[num_envs, ...]``), each at x
-        drawn uniformly from ``[−randomize, randomize]^d`` and clipped into the physical bounds."""
-        r = self.config.randomize
-        x = jax.random.uniform(key, (self.config.ppo.static.num_envs, self.parameterization.size), minval=-r,
-                               maxval=r)
-        models, _ = self.parameterization.batch(self.task.base_model, self.coords.to_physical(self.coords.clip(x)))
-        return models
+        """Domain randomisation's models: one per PPO world, each at its own draw from the box (see
+        :mod:`wr2l_jax.train.randomization`)."""
+        r = self.config.randomization
+        return self.models_at(sample_box(key, self.config.ppo.static.num_envs, self.coords, r.half_width))
+
+    def epopt_selection(self, ppo_state: TrainState, key: jax.Array) -> EPOptSelection:
+        """EPOpt's systems for the next PPO run: ``candidates`` draws from the box, scored by J of the current
+        policy (common random numbers), the worst ``fraction`` of them cycled over the PPO worlds."""
+        r = self.config.randomization
+        k_draw, k_score = jax.random.split(key)
+        xs = sample_box(k_draw, r.candidates, self.coords, r.half_width)
+        scores = jax.vmap(self._objective(ppo_state), in_axes=(0, None))(xs, k_score)
+        world_xs, selected = worst_fraction(scores, xs, r.fraction, self.config.ppo.static.num_envs)
+        return EPOptSelection(candidates=xs, scores=scores, selected=selected, world_xs=world_xs)
+
+    @property
+    def epopt_env_steps(self) -> int:
+        """Env steps EPOpt simulates per outer iteration to score its candidates."""
+        return self.config.randomization.candidates * self.eval_env_steps
 
     def estimate_ball(self, key: jax.Array) -> tuple[WassersteinBall, jax.Array]:
         """The ball around φ0 from the zero-order H0 of W (Prop. 2), made positive definite; and the raw H0."""
@@ -139,7 +174,10 @@ class Trainer:
             ball = WassersteinBall(center=jnp.zeros(d), hessian=jnp.eye(d), hessian_inv=jnp.eye(d),
                                    low=self.coords.x_low, high=self.coords.x_high)
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
-        worlds = self.world_models(k_ball) if self.config.algo == "dr" else self.nominal_model
+        if self.config.algo in ("dr", "epopt"):
+            worlds = self.world_models(k_ball)
+        else:
+            worlds = self.nominal_model
         return TrainerState(ppo=self.ppo.init(k_ppo, worlds), x=jnp.zeros(self.parameterization.size),
                             ball=ball, epsilon=jnp.asarray(eps, jnp.float32), outer=jnp.zeros((), jnp.int32),
                             key=k_run)
@@ -162,14 +200,22 @@ class Trainer:
 
     def _outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
         k_adv, k_ppo, k_eval = jax.random.split(jax.random.fold_in(state.key, state.outer), 3)
+        x, worst_return, adv_metrics, worlds = state.x, jnp.asarray(jnp.nan), {}, None
         if self.config.algo == "wr2l":
             adversary = self._phase_one(state, k_adv)
             x, worst_return = adversary.x, adversary.objective
             adv_metrics = {"adversary_grad_norm": adversary.grad_norm, "adversary_step": adversary.step_size,
                            "adversary_env_steps": adversary.iteration * self.adversary_steps_per_iteration}
-        else:
-            x, worst_return, adv_metrics = state.x, jnp.asarray(jnp.nan), {}
-        worlds = self.world_models(k_adv) if self.config.algo == "dr" else self.model_at(x)
+        elif self.config.algo == "dr":
+            worlds = self.world_models(k_adv)
+        elif self.config.algo == "epopt":
+            selection = self.epopt_selection(state.ppo, k_adv)
+            worlds = self.models_at(selection.world_xs)
+            worst_return = jnp.min(selection.scores)
+            # The scoring episodes are simulation beside PPO's, counted where the adversary's are.
+            adv_metrics = {"epopt_cvar": jnp.mean(selection.scores[selection.selected]),
+                           "adversary_env_steps": jnp.asarray(self.epopt_env_steps, jnp.int32)}
+        worlds = self.model_at(x) if worlds is None else worlds
         ppo_state, ppo_metrics = self.ppo.run(state.ppo, worlds, k_ppo, self.config.ppo_iterations)
         cfg = self.config.wr2l
         nominal = jnp.mean(episode_returns(self.task, self.nominal_model, self.ppo.act_fn(ppo_state, False), k_eval,
@@ -214,7 +260,8 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None) -> Trainer:
     parameterization = config.parameterization(task)
     coords = Coords.from_parameterization(parameterization, reference=parameterization.vector(dict(config.phi0)))
     # Domain randomisation batches only the fields φ writes, one φ per world; the others run every world at φ0.
-    model_axes = parameterization.batch(task.base_model, coords.reference[None])[1] if config.algo == "dr" else None
+    sampling = config.algo in ("dr", "epopt")
+    model_axes = parameterization.batch(task.base_model, coords.reference[None])[1] if sampling else None
     return Trainer(config=config, task=task, coords=coords, ppo=make_ppo(config.ppo, task, model_axes),
                    parameterization=parameterization, mesh=mesh)
 
