@@ -72,10 +72,14 @@ def test_training_steps_fractions_and_ratios(bench):
 
 def test_evaluation_counts_live_and_stepped_world_steps(bench):
     e = bench["evaluation"]
-    # 4 systems + phi0 in one chunk of 5 systems, 2 episodes each, every world stepped for 50 steps.
-    assert e["stepped_world_steps"] == 5 * 2 * 50
-    assert 0 < e["live_world_steps"] <= e["stepped_world_steps"]
+    # 4 systems + phi0 in one chunk of 5 systems, 2 episodes each, of at most 50 steps; the chunk stops when its
+    # longest episode ends, so its stepped world-steps are its 10 worlds times that length.
+    assert e["full_length_world_steps"] == 5 * 2 * 50 and e["chunk_worlds"] == 10
+    assert 0 < e["live_world_steps"] <= e["stepped_world_steps"] <= e["full_length_world_steps"]
+    assert e["stepped_world_steps"] % 10 == 0
     assert e["wasted_fraction"] == pytest.approx(1 - e["live_world_steps"] / e["stepped_world_steps"])
+    assert e["saved_by_early_stop_fraction"] == pytest.approx(
+        1 - e["stepped_world_steps"] / e["full_length_world_steps"])
     # cartpole pays 1 per live step, so the counted lengths are the returns.
     assert e["mean_episode_length"] == pytest.approx(e["mean_return"])
     assert e["stepped_env_steps_per_s"] == pytest.approx(e["stepped_world_steps"] / e["seconds"])
@@ -94,6 +98,10 @@ def test_cpu_pipeline_and_ratios(bench):
     assert r["cpu_evaluation_extrapolated_s"] == pytest.approx(cpu_eval_s)
     assert r["evaluation_speedup_vs_cpu"] == pytest.approx(cpu_eval_s / e["seconds"])
     assert r["evaluation_speedup_vs_cpu_if_full_length"] >= r["evaluation_speedup_vs_cpu"]
+    full_s = e["full_length_world_steps"] / e["stepped_env_steps_per_s"]
+    assert r["evaluation_full_length_extrapolated_s"] == pytest.approx(full_s)
+    assert r["evaluation_speedup_vs_cpu_if_full_length"] == pytest.approx(
+        r["cpu_evaluation_full_length_extrapolated_s"] / full_s)
     rollout_ratio = t["rollout_env_steps_per_s"] / cpu["rollout"]["env_steps_per_s"]
     assert r["rollout_speedup_vs_cpu"] == pytest.approx(rollout_ratio)
 

@@ -9,7 +9,7 @@ import pytest
 
 from wr2l_jax.coords import Coords
 from wr2l_jax.envs import make
-from wr2l_jax.episodes import episode_returns, return_objective
+from wr2l_jax.episodes import episode_returns, play_episodes, return_objective
 
 TASK = make("cartpole")
 PARAMS = TASK.parameters("1d")
@@ -72,3 +72,21 @@ def test_return_objective_is_the_mean_return_at_normalised_parameters(returns_fn
     x = jnp.array([0.5])  # pole 50 % longer than the reference
     expected = returns_fn(PARAMS.apply(TASK.base_model, jnp.array([1.5])), key=key).mean()
     np.testing.assert_allclose(jax.jit(objective)(x, key), expected, rtol=1e-6)
+
+
+def test_a_batch_stops_when_its_longest_episode_ends():
+    """The policy runs once per world per loop step: a batch whose episodes all end early stops early (a scan of
+    ``max_steps`` would call it 4 × 400 times)."""
+    calls = []
+
+    def push_right(obs, key):
+        jax.debug.callback(lambda o: calls.append(np.size(o) // TASK.obs_size), obs)  # worlds in this call
+        return jnp.ones((1,))
+
+    play = jax.jit(lambda m, k: play_episodes(TASK, m, push_right, k, num_episodes=4, max_steps=400))
+    episodes = play(TASK.base_model, jax.random.PRNGKey(0))
+    jax.effects_barrier()
+    lengths = np.asarray(episodes.lengths)
+    assert lengths.max() < 50  # pushing one way tips the pole within a few dozen steps
+    assert sum(calls) == 4 * lengths.max()
+    np.testing.assert_array_equal(episodes.returns, lengths)  # cart-pole pays 1 per step played

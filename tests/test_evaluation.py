@@ -44,20 +44,21 @@ def stepper():
 
 
 def python_loop(stepper, parameterization, phi, key):
-    """Per-episode returns on one system, stepping the task from Python (keys split as documented)."""
+    """Per-episode returns and lengths on one system, stepping the task from Python (keys split as documented)."""
     reset, step, policy = stepper
     model = parameterization.apply(TASK.base_model, jnp.asarray(phi))
-    returns = []
+    returns, lengths = [], []
     for episode_key in jax.random.split(key, EPISODES):
         reset_key, policy_key = jax.random.split(episode_key)
-        state, total = reset(model, reset_key), 0.0
+        state, total, length = reset(model, reset_key), 0.0, 0
         for step_key in jax.random.split(policy_key, MAX_STEPS):
             state = step(model, state, policy(state.obs, step_key))
-            total += float(state.reward)
+            total, length = total + float(state.reward), length + 1
             if float(state.done):
                 break
         returns.append(total)
-    return np.array(returns)
+        lengths.append(length)
+    return np.array(returns), np.array(lengths)
 
 
 def test_evaluate_equals_a_python_loop_over_systems(stepper):
@@ -66,20 +67,31 @@ def test_evaluate_equals_a_python_loop_over_systems(stepper):
     kwargs = dict(reference=systems.reference, episodes=EPISODES, max_steps=MAX_STEPS)
     result = evaluate(noisy_pd_policy, TASK, systems.parameterization, systems.phis, key, **kwargs)
     assert result.returns.shape == (6, EPISODES) and result.nominal.shape == (EPISODES,)
-    for i, phi in enumerate(systems.phis):
-        np.testing.assert_allclose(result.returns[i], python_loop(stepper, systems.parameterization, phi, key))
-    np.testing.assert_allclose(result.nominal, python_loop(stepper, systems.parameterization, systems.reference, key))
+    loops = [python_loop(stepper, systems.parameterization, phi, key) for phi in systems.phis]
+    for i, (returns, lengths) in enumerate(loops):
+        np.testing.assert_allclose(result.returns[i], returns)
+        np.testing.assert_array_equal(result.lengths[i], lengths)
+    nominal, nominal_lengths = python_loop(stepper, systems.parameterization, systems.reference, key)
+    np.testing.assert_allclose(result.nominal, nominal)
+    np.testing.assert_array_equal(result.nominal_lengths, nominal_lengths)
     assert len(np.unique(result.returns)) > 2  # the dynamics and the noise both matter in this check
-    # Chunks of 4 (7 rows with φ0, padded to 8) give the same numbers as one chunk.
+    assert nominal_lengths.min() < MAX_STEPS  # some episodes end early, so stopping early is exercised
+    # Chunks of 4 (7 rows with φ0, padded to 8 with φ0) give the same numbers as one chunk; each chunk steps
+    # all its worlds until its own longest episode ends.
     chunked = evaluate(noisy_pd_policy, TASK, systems.parameterization, systems.phis, key, chunk_size=4, **kwargs)
     np.testing.assert_array_equal(chunked.returns, result.returns)
+    rows = [nominal_lengths] + [lengths for _, lengths in loops] + [nominal_lengths]
+    assert result.stepped_world_steps == 7 * EPISODES * max(r.max() for r in rows[:7])
+    assert chunked.stepped_world_steps == sum(4 * EPISODES * max(r.max() for r in rows[i:i + 4]) for i in (0, 4))
     np.testing.assert_allclose(result.mean, result.returns.mean(1))
     np.testing.assert_allclose(result.std, result.returns.std(1))
 
 
 def test_summary_by_hand():
     means = np.arange(20, dtype=float)  # systems 0..19; the lowest 10 % are systems 0 and 1
-    result = EvalResult(returns=np.stack([means - 1, means + 1], axis=1), nominal=np.array([5.0, 7.0]))
+    ones = np.ones((20, 2), int)
+    result = EvalResult(returns=np.stack([means - 1, means + 1], axis=1), nominal=np.array([5.0, 7.0]),
+                        lengths=ones, nominal_lengths=ones[0], stepped_world_steps=42)
     summary = summarize(result)
     assert summary == {"nominal": 6.0, "mean": 9.5, "worst": 0.0, "cvar10": 0.5, "worst_index": 0,
                        "num_systems": 20, "episodes": 2}

@@ -6,10 +6,11 @@ Five measurements (issue 7), each from separately compiled programs, timed after
 2. ``training``: one WR²L outer iteration (``train_chunk`` with ``chunk=1``) and its pieces compiled alone:
    Phase I (and its gradient estimate), Phase II (``ppo.run``, and its rollout alone), the per-iteration nominal
    return, and the once-per-run H0 estimate. Env steps count everything simulated: PPO rollouts, every J
-   evaluation of the adversary, and the nominal-return episodes (whole fixed-length scans: no early exit).
-3. ``evaluation``: ``systems x episodes`` whole episodes of ``max_steps`` steps, one φ per system, through
-   :class:`wr2l_jax.evaluation.Evaluator` (chunks of vmapped :func:`wr2l_jax.episodes.episode_returns`). Worlds
-   whose episode ended keep being stepped (frozen) until the scan ends; live and stepped world-steps are counted.
+   evaluation of the adversary, and the nominal-return episodes (fixed-length: no early exit, so counted exactly).
+3. ``evaluation``: ``systems x episodes`` whole episodes of at most ``max_steps`` steps, one φ per system, through
+   :class:`wr2l_jax.evaluation.Evaluator` (chunks of vmapped :func:`wr2l_jax.episodes.play_episodes`). A chunk stops
+   when its longest episode ends; until then worlds whose episode ended are stepped too. Live, stepped and
+   full-length world-steps are counted.
 4. ``cpu``: Gymnasium's twin of the task on CPU MuJoCo over all cores (:mod:`.cpu_pipeline`), same policy network.
 5. ``training.compile_s``: compile time of the training chunk, compiled alone before anything else.
 
@@ -27,13 +28,11 @@ import time
 from typing import Any, NamedTuple
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from wr2l_jax.bench.cpu_pipeline import GYM_IDS, CpuPipeline, CpuRun, numpy_policy
 from wr2l_jax.bench.physics import ThroughputCase, compile_all, median_seconds, throughput_program
-from wr2l_jax.envs.base import EnvState, Task
-from wr2l_jax.episodes import episode_returns
+from wr2l_jax.envs.base import Task
 from wr2l_jax.estimators import smoothed_value_and_gradient
 from wr2l_jax.evaluation import EvalResult, Evaluator, TestSystems, deterministic_act, random_systems
 from wr2l_jax.evaluation.core import chunk_size_for
@@ -129,17 +128,13 @@ def _training_programs(trainer: Trainer, state: TrainerState) -> dict[str, tuple
         f = lambda x: trainer._objective(s.ppo)(x, k_episode)
         return smoothed_value_and_gradient(f, s.x, k_grad, sigma=wr2l.sigma, num_samples=wr2l.grad_samples)
 
-    def nominal_eval(p, k):
-        return episode_returns(trainer.task, trainer.nominal_model, trainer.ppo.act_fn(p, False), k,
-                               num_episodes=wr2l.episodes, max_steps=wr2l.episode_steps)
-
     model = trainer.nominal_model
     return {
         "phase_one": (trainer._phase_one, (state, key)),
         "gradient": (gradient, (state, key)),
         "ppo_run": (lambda p, m, k: trainer.ppo.run(p, m, k, cfg.ppo_iterations), (state.ppo, model, key)),
         "rollout": (trainer.ppo.collect, (state.ppo, model, key)),
-        "nominal_eval": (nominal_eval, (state.ppo, key)),
+        "nominal_eval": (trainer.nominal_return, (state.ppo, key)),
         "h0_estimate": (trainer.estimate_ball, (key,)),
     }
 
@@ -186,32 +181,6 @@ def _training_result(cfg: BenchConfig, trainer: Trainer, chunk_s: float, compile
 
 
 # --- 3. evaluation -------------------------------------------------------------------------------------------------
-class _CountLiveSteps(Task):
-    """``task`` whose reward is ``[2]`` = (reward, 1): ``episode_returns`` then sums each episode's return and its
-    live steps in the same pass, so the evaluation measured is the real one, with its lengths counted."""
-
-    def __init__(self, task: Task):
-        self.inner = task
-        for name in ("name", "obs_size", "action_size", "max_steps", "param_spec", "action_low", "action_high",
-                     "discrete_actions", "num_actions"):
-            setattr(self, name, getattr(task, name))
-
-    @property
-    def base_model(self) -> Any:
-        return self.inner.base_model
-
-    def reset(self, model: Any, key: jax.Array) -> EnvState:
-        state = self.inner.reset(model, key)
-        return state.replace(reward=jnp.stack([state.reward, jnp.ones_like(state.reward)]))
-
-    def step(self, model: Any, state: EnvState, action: jax.Array) -> EnvState:
-        state = self.inner.step(model, state.replace(reward=state.reward[0]), action)
-        return state.replace(reward=jnp.stack([state.reward, jnp.ones_like(state.reward)]))
-
-    def state_vector(self, state: EnvState) -> jax.Array:
-        return self.inner.state_vector(state)
-
-
 class _Evaluation(NamedTuple):
     """The evaluation workload through :class:`wr2l_jax.evaluation.Evaluator` (``wr2l eval``'s own path)."""
 
@@ -224,7 +193,8 @@ class _Evaluation(NamedTuple):
         return self.chunk_size * self.evaluator.episodes
 
     @property
-    def stepped_world_steps(self) -> int:
+    def full_length_world_steps(self) -> int:
+        """World-steps if every episode, φ0 and the last chunk's padding included, ran ``max_steps``."""
         rows = -(-(len(self.systems) + 1) // self.chunk_size) * self.chunk_size
         return rows * self.evaluator.episodes * self.evaluator.max_steps
 
@@ -235,11 +205,10 @@ def _test_set(task: Task) -> str:
 
 
 def _evaluation(cfg: BenchConfig, trainer: Trainer) -> _Evaluation:
-    """Random test systems around φ0 (±50%, as Fig. 5) over :func:`_test_set` and their evaluator, on a task whose
-    reward also counts live steps."""
+    """Random test systems around φ0 (±50%, as Fig. 5) over :func:`_test_set` and their evaluator."""
     systems = random_systems(trainer.task, cfg.eval_systems, _test_set(trainer.task), 0.5, seed=0,
                              phi0=cfg.train.phi0)
-    evaluator = Evaluator(_CountLiveSteps(trainer.task), systems.parameterization, deterministic_act(trainer.ppo),
+    evaluator = Evaluator(trainer.task, systems.parameterization, deterministic_act(trainer.ppo),
                           cfg.eval_episodes, cfg.eval_steps)
     return _Evaluation(evaluator, systems, chunk_size_for(len(systems) + 1, cfg.eval_episodes))
 
@@ -259,23 +228,26 @@ def _time_evaluation(ev: _Evaluation, params: Any) -> tuple[float, float, EvalRe
 
 def _evaluation_result(cfg: BenchConfig, ev: _Evaluation, seconds: float, result: EvalResult,
                        ceiling: float) -> dict:
-    out = np.concatenate([result.nominal[None], result.returns])  # [S + 1, K, 2]: (return, live steps)
-    stepped = ev.stepped_world_steps
-    live = int(out[..., 1].sum())
+    returns = np.concatenate([result.nominal[None], result.returns])  # [S + 1, K], φ0 first
+    lengths = np.concatenate([result.nominal_lengths[None], result.lengths])
+    stepped, live, full = result.stepped_world_steps, int(lengths.sum()), ev.full_length_world_steps
     return {
         "systems": cfg.eval_systems, "episodes": cfg.eval_episodes, "max_steps": cfg.eval_steps,
         "param_set": list(ev.systems.named), "system_draw": "random, phi0 * (1 + 0.5 U[-1, 1])",
         "policy": "PPO initialisation (untrained), deterministic mean action",
         "chunk_systems": ev.chunk_size, "chunk_worlds": ev.chunk_worlds,
         "seconds": seconds,
-        "stepped_world_steps": stepped, "live_world_steps": live, "wasted_fraction": 1.0 - live / stepped,
+        "stepped_world_steps": stepped, "live_world_steps": live, "full_length_world_steps": full,
+        "wasted_fraction": 1.0 - live / stepped, "saved_by_early_stop_fraction": 1.0 - stepped / full,
         "stepped_env_steps_per_s": stepped / seconds, "live_env_steps_per_s": live / seconds,
-        "mean_return": float(out[..., 0].mean()), "mean_episode_length": float(out[..., 1].mean()),
+        "mean_return": float(returns.mean()), "mean_episode_length": float(lengths.mean()),
         "ceiling_env_steps_per_s": ceiling, "stepped_ratio_to_ceiling": stepped / seconds / ceiling,
-        "note": "wr2l_jax.evaluation.Evaluator steps every world of a chunk for max_steps: worlds whose episode "
-                "ended are stepped (frozen, rewards masked) until the scan ends; stepped world-steps include phi0 "
-                "and the padding of the last chunk; wasted_fraction = 1 - live/stepped. CPU envs stop at the end "
-                "of an episode and do not pay for those steps.",
+        "note": "wr2l_jax.evaluation.Evaluator steps every world of a chunk until the chunk's longest episode "
+                "ends: worlds whose episode ended before are stepped (results discarded) meanwhile; stepped "
+                "world-steps include phi0 and the padding of the last chunk; wasted_fraction = 1 - live/stepped; "
+                "saved_by_early_stop_fraction = 1 - stepped/full_length (what stopping a chunk early saved over "
+                "stepping every world max_steps). CPU envs stop at the end of an episode and do not pay for "
+                "ended episodes.",
     }
 
 
@@ -322,14 +294,17 @@ def _ratios(cfg: BenchConfig, training: dict, evaluation: dict, cpu: dict) -> di
     cpu_eval_sps = cpu["evaluation"]["env_steps_per_s"]
     # The CPU pays for live steps only: its time for the workload is live world-steps at its measured rate.
     cpu_eval_s = evaluation["live_world_steps"] / cpu_eval_sps
-    cpu_eval_full_s = evaluation["stepped_world_steps"] / cpu_eval_sps
+    cpu_eval_full_s = evaluation["full_length_world_steps"] / cpu_eval_sps
+    # Ours at full length: every world stepped max_steps at the stepped rate measured.
+    full_s = evaluation["full_length_world_steps"] / evaluation["stepped_env_steps_per_s"]
     return {
         "training_over_ceiling": training["ratio_to_ceiling"],
         "ppo_over_ceiling": training["ppo_ratio_to_ceiling"],
         "cpu_evaluation_extrapolated_s": cpu_eval_s,
         "evaluation_speedup_vs_cpu": cpu_eval_s / evaluation["seconds"],
         "cpu_evaluation_full_length_extrapolated_s": cpu_eval_full_s,
-        "evaluation_speedup_vs_cpu_if_full_length": cpu_eval_full_s / evaluation["seconds"],
+        "evaluation_full_length_extrapolated_s": full_s,
+        "evaluation_speedup_vs_cpu_if_full_length": cpu_eval_full_s / full_s,
         "cpu_ppo_rollout_extrapolated_s": cfg.train.ppo.static.batch_size / cpu["rollout"]["env_steps_per_s"],
         "rollout_speedup_vs_cpu": training["rollout_env_steps_per_s"] / cpu["rollout"]["env_steps_per_s"],
         "ppo_speedup_vs_cpu_rollout": training["ppo_env_steps_per_s"] / cpu["rollout"]["env_steps_per_s"],

@@ -1,8 +1,10 @@
 """Undiscounted returns of one policy on many test systems at once, and the robustness summary over them.
 
 The systems are cut into fixed-size chunks (one compile, a host loop with a progress bar between chunks); within a
-chunk :func:`wr2l_jax.episodes.episode_returns` is ``vmap``-ped over the batched models of
-:meth:`Parameterization.batch`, so a chunk of ``C`` systems × ``K`` episodes is ``C·K`` worlds stepped together.
+chunk :func:`wr2l_jax.episodes.play_episodes` is ``vmap``-ped over the batched models of
+:meth:`Parameterization.batch`, so a chunk of ``C`` systems × ``K`` episodes is ``C·K`` worlds stepped together
+until the chunk's longest episode ends. Worlds whose episode ended earlier are still stepped (their results
+discarded) while the others run: :attr:`EvalResult.stepped_world_steps` counts that work.
 Every system uses the same key: common random numbers (the same reset states and policy noise on every system),
 so differences between systems are the dynamics' alone. With a device mesh each chunk's systems are split over its
 devices (:mod:`wr2l_jax.sharding`) and the policy is replicated.
@@ -23,7 +25,7 @@ from tqdm.auto import tqdm
 
 from wr2l_jax.envs.base import Task
 from wr2l_jax.envs.params import Parameterization
-from wr2l_jax.episodes import PolicyFn, episode_returns
+from wr2l_jax.episodes import Episodes, PolicyFn, play_episodes
 from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
 
 # Worlds (systems × episodes) per chunk. Episodes carry only their state (no trajectory), so memory is this many
@@ -38,10 +40,23 @@ ActFn = Callable[[Any, jax.Array, jax.Array], jax.Array]
 
 
 class EvalResult(NamedTuple):
-    """``returns`` ``[S, K]`` of ``K`` episodes on each of ``S`` systems; ``nominal`` ``[K]`` at φ0."""
+    """``K`` episodes on each of ``S`` systems and at φ0.
+
+    Attributes:
+      returns: ``[S, K]`` undiscounted returns.
+      nominal: ``[K]`` returns at φ0.
+      lengths: ``[S, K]`` steps each episode played.
+      nominal_lengths: ``[K]`` at φ0.
+      stepped_world_steps: world-steps the device simulated: each chunk runs all its worlds until its longest
+        episode ends (chunk worlds × that length, summed over chunks, φ0 and padding included); the live ones are
+        ``lengths.sum() + nominal_lengths.sum()``.
+    """
 
     returns: np.ndarray
     nominal: np.ndarray
+    lengths: np.ndarray
+    nominal_lengths: np.ndarray
+    stepped_world_steps: int
 
     @property
     def mean(self) -> np.ndarray:
@@ -96,14 +111,14 @@ class Evaluator:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} = {value!r}; allowed: an integer >= 1")
-        object.__setattr__(self, "_chunk", jax.jit(self._returns))
+        object.__setattr__(self, "_chunk", jax.jit(self._episodes))
 
-    def _returns(self, params: Any, phis: jax.Array, key: jax.Array) -> jax.Array:
-        """``[C, K]`` returns on the systems ``phis`` ``[C, d]``, all with ``key``."""
+    def _episodes(self, params: Any, phis: jax.Array, key: jax.Array) -> Episodes:
+        """``[C, K]`` returns and lengths on the systems ``phis`` ``[C, d]``, all with ``key``."""
         models, axes = self.parameterization.batch(self.task.base_model, phis)
         policy = lambda obs, k: self.act(params, obs, k)  # noqa: E731
-        run = lambda model: episode_returns(self.task, model, policy, key, num_episodes=self.episodes,  # noqa: E731
-                                            max_steps=self.max_steps)
+        run = lambda model: play_episodes(self.task, model, policy, key, num_episodes=self.episodes,  # noqa: E731
+                                          max_steps=self.max_steps)
         return jax.vmap(run, in_axes=(axes,))(models)
 
     def __call__(
@@ -124,13 +139,17 @@ class Evaluator:
         with use_mesh(self.mesh):
             # A restored policy (or a key) may sit on one device; the compiled chunks run on all of them.
             params, key = replicate((params, key))
-            out = []
+            returns, lengths = [], []
             for start in tqdm(range(0, len(padded), size), disable=not progress, desc=desc, unit="chunk"):
                 # Placed before the call: the compiled chunk takes the layout of its input.
                 chunk = shard_batch(jnp.asarray(padded[start:start + size], dtype))
-                out.append(np.asarray(self._chunk(params, chunk, key)))
-        returns = np.concatenate(out)[: len(rows)]
-        return EvalResult(returns=returns[1:], nominal=returns[0])
+                episodes = jax.device_get(self._chunk(params, chunk, key))
+                returns.append(episodes.returns)
+                lengths.append(episodes.lengths)
+        stepped = sum(int(chunk.size * chunk.max()) for chunk in lengths)
+        returns, lengths = np.concatenate(returns)[: len(rows)], np.concatenate(lengths)[: len(rows)]
+        return EvalResult(returns=returns[1:], nominal=returns[0], lengths=lengths[1:], nominal_lengths=lengths[0],
+                          stepped_world_steps=stepped)
 
 
 def evaluate(

@@ -184,8 +184,17 @@ class Trainer:
 
     def _objective(self, ppo_state: TrainState):
         cfg = self.config.wr2l
+        # Fixed-length episodes: the env steps a Phase I iteration simulates are then known exactly
+        # (adversary_steps_per_iteration), which the throughput numbers count.
         return return_objective(self.task, self.parameterization, self.coords, self.ppo.act_fn(ppo_state, False),
-                                num_episodes=cfg.episodes, max_steps=cfg.episode_steps)
+                                num_episodes=cfg.episodes, max_steps=cfg.episode_steps, stop_early=False)
+
+    def nominal_return(self, ppo_state: TrainState, key: jax.Array) -> jax.Array:
+        """``[]`` the deterministic policy's mean return at φ0 over ``episodes`` fixed-length episodes (the
+        ``return_nominal`` metric; ``eval_env_steps`` steps)."""
+        cfg = self.config.wr2l
+        return jnp.mean(episode_returns(self.task, self.nominal_model, self.ppo.act_fn(ppo_state, False), key,
+                                        num_episodes=cfg.episodes, max_steps=cfg.episode_steps, stop_early=False))
 
     def _phase_one(self, state: TrainerState, key: jax.Array) -> AdversaryState:
         cfg = self.config.wr2l
@@ -217,9 +226,7 @@ class Trainer:
                            "adversary_env_steps": jnp.asarray(self.epopt_env_steps, jnp.int32)}
         worlds = self.model_at(x) if worlds is None else worlds
         ppo_state, ppo_metrics = self.ppo.run(state.ppo, worlds, k_ppo, self.config.ppo_iterations)
-        cfg = self.config.wr2l
-        nominal = jnp.mean(episode_returns(self.task, self.nominal_model, self.ppo.act_fn(ppo_state, False), k_eval,
-                                           num_episodes=cfg.episodes, max_steps=cfg.episode_steps))
+        nominal = self.nominal_return(ppo_state, k_eval)
         last = jax.tree.map(lambda v: v[-1], ppo_metrics)
         metrics = {
             "outer": state.outer + 1,
