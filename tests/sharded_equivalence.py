@@ -48,7 +48,7 @@ def run(mesh) -> tuple[dict[str, np.ndarray], dict]:
     result = evaluator(state.ppo, systems.phis, systems.reference, jax.random.PRNGKey(1))
     leaves = {jax.tree_util.keystr(p): np.asarray(v) for p, v in
               jax.tree_util.tree_leaves_with_path({"state": state, "metrics": metrics}) if np.size(v)}
-    leaves |= {"eval.returns": result.returns, "eval.nominal": result.nominal}
+    leaves |= {"eval.returns": result.returns, "eval.nominal": result.nominal, "eval.lengths": result.lengths}
     layouts = {"worlds": layout(state.ppo.rollout.env.obs),
                "params": layout(jax.tree.leaves(state.ppo.params)[0]),
                "x": layout(state.x)}
@@ -56,7 +56,7 @@ def run(mesh) -> tuple[dict[str, np.ndarray], dict]:
         with sharding.use_mesh(mesh):
             phis = sharding.shard_batch(jnp.asarray(np.repeat(systems.phis[:1], 4, axis=0)))
         layouts["eval_systems"] = layout(phis)
-        layouts["eval_chunk"] = layout(evaluator._chunk(state.ppo, phis, jax.random.PRNGKey(1)))
+        layouts["eval_chunk"] = layout(evaluator._chunk(state.ppo, phis, jax.random.PRNGKey(1)).returns)
     return leaves, layouts
 
 
