@@ -178,12 +178,15 @@ def test_cli_sweep_writes_json_csv_and_plot(runs, tmp_path):
     assert [r["label"] for r in data["runs"]] == ["wr2l ε=0.01 seed 0", "ppo seed 0"]
     for run in data["runs"]:
         assert [s["params"] for s in run["systems"]] == [{"pole.length": v} for v in (0.3, 1.2, 2.1, 3.0)]
-        assert set(run["systems"][0]) == {"params", "mean", "std"}
+        assert set(run["systems"][0]) == {"params", "mean", "std", "mean_length"}
+        # Cart-pole pays 1 per step, so every episode's length is its return.
+        assert all(s["mean_length"] == pytest.approx(s["mean"]) for s in run["systems"])
+        assert run["stepped_world_steps"] >= sum(s["mean_length"] for s in run["systems"]) * data["episodes"]
         assert set(run["summary"]) >= {"nominal", "mean", "worst", "cvar10"}
         assert run["summary"]["worst"] == min(s["mean"] for s in run["systems"])
     with open(os.path.join(out, "eval.csv")) as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 8 and set(rows[0]) == {"label", "algo", "seed", "pole.length", "mean", "std"}
+    assert len(rows) == 8 and set(rows[0]) == {"label", "algo", "seed", "pole.length", "mean", "std", "mean_length"}
     assert os.path.getsize(os.path.join(out, "eval.png")) > 0
     # The JSON's numbers are the loaded deterministic policy's returns.
     run = load_run(runs[0])

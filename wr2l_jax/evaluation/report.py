@@ -4,13 +4,18 @@
 
     {"env": ..., "kind": "sweep" | "grid" | "random", "named": [varied parameters], "episodes": K,
      "max_steps": M, "runs": [{"run": path, "label": ..., "algo": ..., "seed": ..., "epsilon": ..., "phi0": {...},
-                               "systems": [{"params": {name: value}, "mean": ..., "std": ...}, ...],
-                               "summary": {"nominal", "mean", "worst", "cvar10", "worst_index", ...}}]}
+                               "systems": [{"params": {name: value}, "mean": ..., "std": ...,
+                                            "mean_length": ...}, ...],
+                               "summary": {"nominal", "mean", "worst", "cvar10", "worst_index", ...},
+                               "stepped_world_steps": ...}]}
 
-``std`` is over a system's episodes. The CSV has one row per run and system: ``label, algo, seed, <every
-parameter>, mean, std``. Plots (:func:`plot_systems`): one swept parameter -> mean return against it with a ±band,
-one curve per series; two -> one heat map per series on a shared colour scale; anything else (grids, random
-systems, three or more sweeps) -> a histogram of the per-system mean returns, one per series.
+``std`` is over a system's episodes; ``mean_length`` is their mean length in steps; ``stepped_world_steps`` is what
+the device simulated (:class:`wr2l_jax.evaluation.EvalResult`). The CSV has one row per run and system: ``label,
+algo, seed, <every parameter>, mean, std, mean_length``.
+
+Plots (:func:`plot_systems`): one swept parameter -> mean return against it with a ±band, one curve per series;
+two -> one heat map per series on a shared colour scale; anything else (grids, random systems, three or more
+sweeps) -> a histogram of the per-system mean returns, one per series.
 """
 
 from __future__ import annotations
@@ -50,12 +55,13 @@ def write_csv(path: str, evaluations: Sequence[RunEvaluation]) -> None:
     names = list(dict.fromkeys(n for e in evaluations for n in e.systems.parameterization.names))
     with open(path, "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["label", "algo", "seed", *names, "mean", "std"])
+        writer.writerow(["label", "algo", "seed", *names, "mean", "std", "mean_length"])
         for e in evaluations:
             for i in range(len(e.systems)):
                 params = e.systems.params(i)
                 writer.writerow([e.meta["label"], e.meta.get("algo", ""), e.meta.get("seed", ""),
-                                 *(params.get(n, "") for n in names), e.result.mean[i], e.result.std[i]])
+                                 *(params.get(n, "") for n in names), e.result.mean[i], e.result.std[i],
+                                 e.result.lengths[i].mean()])
 
 
 def series_of(evaluations: Sequence[RunEvaluation]) -> list[Series]:

@@ -78,10 +78,11 @@ class RunEvaluation(NamedTuple):
     result: EvalResult
 
     def to_json(self) -> dict[str, Any]:
-        mean, std = self.result.mean, self.result.std
-        rows = [{"params": self.systems.params(i), "mean": float(mean[i]), "std": float(std[i])}
-                for i in range(len(self.systems))]
-        return {**self.meta, "systems": rows, "summary": summarize(self.result)}
+        mean, std, length = self.result.mean, self.result.std, self.result.lengths.mean(axis=1)
+        rows = [{"params": self.systems.params(i), "mean": float(mean[i]), "std": float(std[i]),
+                 "mean_length": float(length[i])} for i in range(len(self.systems))]
+        return {**self.meta, "systems": rows, "summary": summarize(self.result),
+                "stepped_world_steps": self.result.stepped_world_steps}
 
 
 def run_meta(run: LoadedRun) -> dict[str, Any]:
