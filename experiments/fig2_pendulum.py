@@ -3,6 +3,7 @@ randomisation of the pole length).
 
     python experiments/fig2_pendulum.py --preset smoke            # CPU check, ~2 minutes, output in a temp dir
     python experiments/fig2_pendulum.py --preset paper --env inverted_pendulum   # GPU: docs/results/fig2_*
+    python experiments/fig2_pendulum.py --preset paper --env inverted_pendulum --epsilons 0.01 0.2   # two ε
 
 The paper calls the task "CartPole" but names it InvertedPendulum in its Table 1 and uses the MuJoCo benchmarks
 of OpenAI Gym, so ``inverted_pendulum`` (MJX, Gymnasium's InvertedPendulum-v5, pole length 0.6 m) is the faithful
@@ -14,7 +15,16 @@ from __future__ import annotations
 
 import os
 
-from common import baseline_groups, ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
+from common import (
+    baseline_groups,
+    ensure_run,
+    evaluate_and_plot,
+    parser,
+    setup,
+    table_rows,
+    with_epsilon,
+    write_markdown,
+)
 
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
@@ -23,11 +33,18 @@ def main() -> None:
     p = parser(__doc__, smoke_seeds=2)
     p.add_argument("--env", choices=("cartpole", "inverted_pendulum"), default=None,
                    help="default inverted_pendulum for paper, cartpole for smoke")
+    p.add_argument("--epsilons", nargs="+", type=float, default=None,
+                   help="ε of WR²L, one group each (default: the preset's)")
     args = p.parse_args()
     s = setup(args, smoke_seeds=2)
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
-    groups = {"wr2l": [ensure_run(s, env, "wr2l", seed, params="1d") for seed in s.seeds],
-              **baseline_groups(s, env, "1d")}
+    if args.epsilons:
+        groups = {f"wr2l ε = {eps:g}": [ensure_run(s, env, "wr2l", seed, params="1d",
+                                                   **with_epsilon(env, s.preset, eps)) for seed in s.seeds]
+                  for eps in args.epsilons}
+    else:
+        groups = {"wr2l": [ensure_run(s, env, "wr2l", seed, params="1d") for seed in s.seeds]}
+    groups |= baseline_groups(s, env, "1d")
     sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
     png = f"fig2_{env}_pole_length.png"
     results = evaluate_and_plot(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png,
