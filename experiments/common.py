@@ -26,7 +26,7 @@ import numpy as np
 
 from wr2l_jax.evaluation.core import summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
-from wr2l_jax.evaluation.runs import RunEvaluation, evaluate_runs, load_run
+from wr2l_jax.evaluation.runs import RunEvaluation, algo_label, evaluate_runs, load_run
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_run
 
@@ -105,9 +105,8 @@ def ensure_run(s: Setup, env: str, algo: str, seed: int, **overrides) -> str:
 
 def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
     """The run directories of the chosen baselines (label -> one per seed); DR randomises ``params``."""
-    r = preset(env, s.preset).randomization
-    labels = {"ppo": "ppo", "dr": f"dr ±{r.half_width:g}", "epopt": f"epopt ±{r.half_width:g} worst {r.fraction:g}"}
-    return {labels[b]: [ensure_run(s, env, b, seed, params=params) for seed in s.seeds] for b in s.baselines}
+    return {algo_label(preset(env, s.preset, algo=b)): [ensure_run(s, env, b, seed, params=params) for seed in s.seeds]
+            for b in s.baselines}
 
 
 def with_epsilon(env: str, preset_name: str, epsilon: float) -> dict[str, Any]:

@@ -49,11 +49,16 @@ def deterministic_act(ppo: PPO):
     return lambda state, obs, key: ppo.act_fn(state, deterministic=True)(obs, key)
 
 
-def run_label(config: TrainConfig) -> str:
+def algo_label(config: TrainConfig) -> str:
+    """The algorithm with the setting that tells its runs apart (``wr2l ε=0.01``, ``dr ±0.5``, ...)."""
     r = config.randomization
     detail = {"wr2l": f" ε={config.wr2l.epsilon:g}", "dr": f" ±{r.half_width:g}",
               "epopt": f" ±{r.half_width:g} worst {r.fraction:g}"}.get(config.algo, "")
-    return f"{config.algo}{detail} seed {config.seed}"
+    return f"{config.algo}{detail}"
+
+
+def run_label(config: TrainConfig) -> str:
+    return f"{algo_label(config)} seed {config.seed}"
 
 
 def load_run(path: str) -> LoadedRun:

@@ -17,6 +17,7 @@ from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
 from wr2l_jax.ppo.presets import default_config
 
 ALGOS = ("wr2l", "ppo", "dr", "epopt")
+SAMPLING_ALGOS = ("dr", "epopt")  # PPO worlds under random systems, one model per world
 PRESETS = ("paper", "smoke")
 
 

@@ -38,7 +38,7 @@ from wr2l_jax.estimators import make_positive_definite, smoothed_hessian
 from wr2l_jax.ppo.state import TrainState
 from wr2l_jax.ppo.train import PPO, make_ppo
 from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
-from wr2l_jax.train.config import TrainConfig
+from wr2l_jax.train.config import SAMPLING_ALGOS, TrainConfig
 from wr2l_jax.train.randomization import sample_box, worst_fraction
 from wr2l_jax.wasserstein import collect_bucket, wasserstein_objective
 
@@ -174,10 +174,7 @@ class Trainer:
             ball = WassersteinBall(center=jnp.zeros(d), hessian=jnp.eye(d), hessian_inv=jnp.eye(d),
                                    low=self.coords.x_low, high=self.coords.x_high)
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
-        if self.config.algo in ("dr", "epopt"):
-            worlds = self.world_models(k_ball)
-        else:
-            worlds = self.nominal_model
+        worlds = self.world_models(k_ball) if self.config.algo in SAMPLING_ALGOS else self.nominal_model
         return TrainerState(ppo=self.ppo.init(k_ppo, worlds), x=jnp.zeros(self.parameterization.size),
                             ball=ball, epsilon=jnp.asarray(eps, jnp.float32), outer=jnp.zeros((), jnp.int32),
                             key=k_run)
@@ -267,7 +264,7 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None) -> Trainer:
     parameterization = config.parameterization(task)
     coords = Coords.from_parameterization(parameterization, reference=parameterization.vector(dict(config.phi0)))
     # Domain randomisation batches only the fields φ writes, one φ per world; the others run every world at φ0.
-    sampling = config.algo in ("dr", "epopt")
+    sampling = config.algo in SAMPLING_ALGOS
     model_axes = parameterization.batch(task.base_model, coords.reference[None])[1] if sampling else None
     return Trainer(config=config, task=task, coords=coords, ppo=make_ppo(config.ppo, task, model_axes),
                    parameterization=parameterization, mesh=mesh)
