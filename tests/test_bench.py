@@ -6,15 +6,9 @@ import json
 import math
 
 import jax
-import numpy as np
 import pytest
 
-from wr2l_jax.bench.cpu_pipeline import numpy_policy
 from wr2l_jax.cli import main
-from wr2l_jax.envs import make
-from wr2l_jax.ppo.normalization import RunningStats
-from wr2l_jax.ppo.presets import default_config
-from wr2l_jax.ppo.train import make_ppo
 
 
 @pytest.fixture(scope="module")
@@ -104,20 +98,3 @@ def test_cpu_pipeline_and_ratios(bench):
         r["cpu_evaluation_full_length_extrapolated_s"] / full_s)
     rollout_ratio = t["rollout_env_steps_per_s"] / cpu["rollout"]["env_steps_per_s"]
     assert r["rollout_speedup_vs_cpu"] == pytest.approx(rollout_ratio)
-
-
-def test_numpy_policy_matches_the_jax_policy():
-    task = make("cartpole")
-    ppo = make_ppo(default_config("cartpole"), task)
-    state = ppo.init(jax.random.PRNGKey(0), task.base_model)
-    rng = np.random.default_rng(0)
-    stats = RunningStats(mean=rng.normal(size=4).astype(np.float32), var=rng.uniform(0.5, 2, 4).astype(np.float32),
-                         count=np.float32(10))
-    state = state.replace(obs_stats=stats)
-    policy = numpy_policy(jax.device_get(state), "tanh", task.action_low, task.action_high)
-    obs = rng.normal(size=(16, 4)).astype(np.float32) * 3
-    expected = ppo.act_fn(state, deterministic=True)(obs, jax.random.PRNGKey(1))
-    np.testing.assert_allclose(policy.act(obs), expected, rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(policy.value(obs), ppo.value_fn(state)(obs), rtol=1e-5, atol=1e-5)
-    sampled = policy.act(obs, np.random.default_rng(1))
-    assert sampled.shape == expected.shape and np.all(np.abs(sampled) <= 1.0)

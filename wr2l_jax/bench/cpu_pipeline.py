@@ -5,19 +5,20 @@ steps them with no per-step synchronisation between processes (the layout most f
 ``AsyncVectorEnv`` round trip per step). Worker processes are spawned, never forked from the JAX process, and import
 only numpy and Gymnasium. Envs are built and warmed up before the clock starts.
 
-The policy is :class:`NumpyPolicy`: the PPO actor-critic of :mod:`wr2l_jax.ppo.networks` (tanh MLPs, Gaussian
-actor with state-independent log-std) with the same weights and observation normalisation, evaluated in numpy.
+The policy is a :class:`~wr2l_jax.export.NumpyPolicy`: the PPO actor-critic with the same weights and observation
+normalisation, evaluated in numpy.
 """
 
 from __future__ import annotations
 
 import concurrent.futures
-import dataclasses
 import multiprocessing
 import time
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
+
+from wr2l_jax.export import NumpyPolicy
 
 # The Gymnasium twin of each task. ``cartpole`` has none with the same dynamics: InvertedPendulum-v5 has its
 # observation and action shapes (4, 1), so ``--quick`` can exercise the CPU pipeline with cartpole's network.
@@ -28,68 +29,6 @@ GYM_IDS = {
     "inverted_pendulum": "InvertedPendulum-v5",
     "cartpole": "InvertedPendulum-v5",
 }
-
-
-@dataclasses.dataclass(frozen=True)
-class NumpyPolicy:
-    """The actor-critic as numpy arrays: ``actor``/``critic`` are ``[(W [in, out], b [out])]`` per dense layer
-    (tanh between layers, linear output); ``log_std`` ``[act]``; observations are standardised by ``obs_mean`` /
-    ``obs_var`` ``[obs]`` and clipped to ``±obs_clip``; actions are clipped to ``[action_low, action_high]``."""
-
-    actor: tuple[tuple[np.ndarray, np.ndarray], ...]
-    critic: tuple[tuple[np.ndarray, np.ndarray], ...]
-    log_std: np.ndarray
-    obs_mean: np.ndarray
-    obs_var: np.ndarray
-    obs_clip: float
-    action_low: np.ndarray
-    action_high: np.ndarray
-
-    def _input(self, obs: np.ndarray) -> np.ndarray:
-        # The same expression as wr2l_jax.ppo.normalization.normalize.
-        return np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + 1e-8), -self.obs_clip, self.obs_clip)
-
-    @staticmethod
-    def _mlp(layers, x: np.ndarray) -> np.ndarray:
-        for w, b in layers[:-1]:
-            x = np.tanh(x @ w + b)
-        w, b = layers[-1]
-        return x @ w + b
-
-    def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-        """``[N, act]`` actions for ``[N, obs]``: the mean (``rng`` None) or a Gaussian sample, clipped."""
-        mean = self._mlp(self.actor, self._input(obs))
-        if rng is not None:
-            mean = mean + np.exp(self.log_std) * rng.standard_normal(mean.shape, dtype=mean.dtype)
-        return np.clip(mean, self.action_low, self.action_high)
-
-    def value(self, obs: np.ndarray) -> np.ndarray:
-        """``[N]`` critic values."""
-        return self._mlp(self.critic, self._input(obs))[:, 0]
-
-
-def _dense_layers(module_params: dict) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-    mlp = module_params["params"]["MLP_0"]
-    names = sorted(mlp, key=lambda n: int(n.split("_")[1]))  # Dense_0, Dense_1, ... in call order
-    return tuple((np.asarray(mlp[n]["kernel"], np.float32), np.asarray(mlp[n]["bias"], np.float32)) for n in names)
-
-
-def numpy_policy(ppo_state: Any, activation: str, action_low, action_high) -> NumpyPolicy:
-    """The policy of a PPO ``TrainState`` (Gaussian actor, ``normalize_obs`` on) as a :class:`NumpyPolicy`.
-
-    ``action_low``/``action_high`` are the box of the environment the policy will drive."""
-    if activation != "tanh":
-        raise ValueError(f"activation = {activation!r}; allowed: tanh (the paper's network)")
-    return NumpyPolicy(
-        actor=_dense_layers(ppo_state.params.actor),
-        critic=_dense_layers(ppo_state.params.critic),
-        log_std=np.asarray(ppo_state.params.actor["params"]["log_std"], np.float32),
-        obs_mean=np.asarray(ppo_state.obs_stats.mean, np.float32),
-        obs_var=np.asarray(ppo_state.obs_stats.var, np.float32),
-        obs_clip=float(ppo_state.hyper.obs_clip),
-        action_low=np.asarray(action_low, np.float32),
-        action_high=np.asarray(action_high, np.float32),
-    )
 
 
 class CpuRun(NamedTuple):

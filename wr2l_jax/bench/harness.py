@@ -30,12 +30,13 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from wr2l_jax.bench.cpu_pipeline import GYM_IDS, CpuPipeline, CpuRun, numpy_policy
+from wr2l_jax.bench.cpu_pipeline import GYM_IDS, CpuPipeline, CpuRun
 from wr2l_jax.bench.physics import ThroughputCase, compile_all, median_seconds, throughput_program
 from wr2l_jax.envs.base import Task
 from wr2l_jax.estimators import smoothed_value_and_gradient
 from wr2l_jax.evaluation import EvalResult, Evaluator, TestSystems, deterministic_act, random_systems
 from wr2l_jax.evaluation.core import chunk_size_for
+from wr2l_jax.ppo.numpy_export import numpy_policy
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
 
@@ -271,7 +272,9 @@ def _cpu_result(cfg: BenchConfig, trainer: Trainer, state: TrainerState) -> dict
 
     gym_id = GYM_IDS[cfg.env]
     space = gymnasium.make(gym_id).action_space
-    policy = numpy_policy(jax.device_get(state.ppo), cfg.train.ppo.static.activation, space.low, space.high)
+    # The box of the Gymnasium env it drives (cartpole's network drives InvertedPendulum-v5 here).
+    policy = dataclasses.replace(numpy_policy(trainer.ppo, state.ppo), action_low=space.low.astype(np.float32),
+                                 action_high=space.high.astype(np.float32))
     # The same solver caps as the MJX profile, so both sides simulate the same physics (cartpole has no profile).
     profile = PROFILES[cfg.train.profile] if cfg.env in MJX_TASKS else PROFILES["gym"]
     envs = cfg.cpu_workers * cfg.cpu_envs_per_worker

@@ -8,6 +8,8 @@ from flax import struct
 
 # A tiny prior count keeps the first normalisation finite and close to the identity.
 _PRIOR_COUNT = 1e-4
+# Added to the variance under the square root, so a constant observation normalises to 0 instead of NaN.
+VAR_EPS = 1e-8
 
 
 @struct.dataclass
@@ -48,4 +50,4 @@ def update_stats(stats: RunningStats, obs: jax.Array) -> RunningStats:
 
 def normalize(stats: RunningStats, obs: jax.Array, clip: jax.Array | float) -> jax.Array:
     """``[..., obs_size]`` standardised by ``stats`` and clipped to ``[-clip, clip]``."""
-    return jnp.clip((obs - stats.mean) / jnp.sqrt(stats.var + 1e-8), -clip, clip)
+    return jnp.clip((obs - stats.mean) / jnp.sqrt(stats.var + VAR_EPS), -clip, clip)
