@@ -46,17 +46,21 @@ PROFILES = {
 DEFAULT_PROFILE = "fast"
 
 
-def load_mj_model(xml: str, profile: str) -> mujoco.MjModel:
-    """The CPU model of a task's XML with a solver profile applied."""
+def set_profile(m: mujoco.MjModel, profile: str) -> mujoco.MjModel:
+    """``m`` with the solver caps of ``profile`` written in (in place)."""
     if profile not in PROFILES:
         raise ValueError(f"unknown solver profile {profile!r}; allowed: {', '.join(PROFILES)}")
-    m = mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml))
     p = PROFILES[profile]
     if p.iterations is not None:
         m.opt.iterations = p.iterations
     if p.ls_iterations is not None:
         m.opt.ls_iterations = p.ls_iterations
     return m
+
+
+def load_mj_model(xml: str, profile: str) -> mujoco.MjModel:
+    """The CPU model of a task's XML with a solver profile applied."""
+    return set_profile(mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml)), profile)
 
 
 @dataclasses.dataclass(frozen=True)
