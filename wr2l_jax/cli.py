@@ -13,6 +13,7 @@ from wr2l_jax import sharding
 from wr2l_jax.bench_cli import add_bench
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.eval_cli import add_eval
+from wr2l_jax.export_cli import add_export, add_play
 from wr2l_jax.train.config import ALGOS
 
 
@@ -110,7 +111,7 @@ def _add_train(sub) -> None:
 
 
 # Each entry adds one subcommand to the parser.
-COMMANDS: list[Callable] = [_add_params, _add_train, add_eval, add_bench]
+COMMANDS: list[Callable] = [_add_params, _add_train, add_eval, add_bench, add_export, add_play]
 
 
 def build_parser() -> argparse.ArgumentParser:
