@@ -11,7 +11,10 @@ import scipy.optimize
 from wr2l_jax.adversary import (
     AdversaryConfig,
     WassersteinBall,
+    _return_gradient,
     adversary_step,
+    ball_metric,
+    box_constrained_target,
     closed_form_target,
     initial_state,
     phase_one,
@@ -49,6 +52,69 @@ def test_closed_form_target_equals_slsqp_minimiser(seed, d):
     ball = ball_for(jnp.asarray(hessian, jnp.float32), center=jnp.asarray(center, jnp.float32))
     target = closed_form_target(jnp.asarray(grad, jnp.float32), ball, epsilon)
     np.testing.assert_allclose(target, result.x, atol=2e-3 * (1 + np.abs(result.x).max()))
+
+
+def box_minimiser(hessian, grad, epsilon, low, high):
+    """argmin gᵀx over ½ xᵀHx ≤ ε and the box, by scipy's interior-point trust-constr in float64 (the independent
+    truth; SLSQP's line search stalls on some of these instances)."""
+    hessian, grad = np.asarray(hessian, np.float64), np.asarray(grad, np.float64)
+    low = np.array([-np.inf if v is None else v for v in low], np.float64)
+    high = np.array([np.inf if v is None else v for v in high], np.float64)
+    ellipsoid = scipy.optimize.NonlinearConstraint(lambda x: 0.5 * x @ hessian @ x, -np.inf, epsilon,
+                                                   jac=lambda x: hessian @ x, hess=lambda x, v: v[0] * hessian)
+    start = np.clip(np.zeros(len(grad)), low, high)
+    no_curvature = lambda x: np.zeros((len(x), len(x)))  # noqa: E731
+    result = scipy.optimize.minimize(lambda x: grad @ x, start, jac=lambda x: grad, hess=no_curvature,
+                                     method="trust-constr", bounds=scipy.optimize.Bounds(low, high),
+                                     constraints=[ellipsoid], options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000})
+    assert result.status in (1, 2), result.message
+    return result.x
+
+
+def test_a_parameter_on_its_bound_stays_there_and_the_others_reach_the_surface():
+    # Coordinate 0 sits on its lower bound (a zero armature): the linear model wants to lower it further.
+    grad = jnp.array([1.0, 1.0, -0.5])
+    low, high = jnp.array([0.0, -jnp.inf, -jnp.inf]), jnp.full(3, jnp.inf)
+    ball = WassersteinBall(jnp.zeros(3), H0, jnp.linalg.inv(H0), low, high)
+    target = box_constrained_target(grad, ball, EPSILON)
+    assert float(target[0]) == 0.0
+    np.testing.assert_allclose(ball.quadratic_distance(target), EPSILON, rtol=1e-5)
+    expected = box_minimiser(np.asarray(H0, np.float64), np.asarray(grad), EPSILON, [0.0, None, None],
+                                   [None] * 3)
+    np.testing.assert_allclose(target, expected, atol=1e-4)
+    # The old rule (shrink the whole step by the tightest coordinate) would have stalled at the center.
+    assert float(jnp.linalg.norm(target)) > 0.1
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_box_constrained_target_equals_slsqp_when_bounds_bind(seed):
+    d = 2 + seed % 4
+    hessian, grad, _, epsilon = random_instance(seed + 10, d)
+    reach = np.sqrt(2 * epsilon * np.diag(np.linalg.inv(hessian)))  # each coordinate's extent over the ellipsoid
+    rng = np.random.default_rng(seed)
+    low, high = -reach * rng.uniform(0.0, 1.2, d), reach * rng.uniform(0.0, 1.2, d)
+    expected = box_minimiser(hessian, grad, epsilon, low, high)
+    ball = WassersteinBall(jnp.zeros(d), jnp.asarray(hessian, jnp.float32), jnp.asarray(np.linalg.inv(hessian),
+                           jnp.float32), jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32))
+    target = np.asarray(jax.jit(box_constrained_target)(jnp.asarray(grad, jnp.float32), ball, epsilon))
+    assert np.all(target >= low - 1e-5) and np.all(target <= high + 1e-5)
+    assert 0.5 * target @ hessian @ target <= epsilon * (1 + 1e-4)
+    np.testing.assert_allclose(grad @ target, grad @ expected, rtol=1e-3, atol=1e-5 * np.abs(grad).sum())
+
+
+def test_ball_perturbation_maps_the_sphere_onto_the_ellipsoid_and_recovers_the_gradient():
+    ball = ball_for(H0)
+    metric = ball_metric(ball, EPSILON)
+    u = jax.random.normal(jax.random.PRNGKey(0), (5, 3))
+    u = u / jnp.linalg.norm(u, axis=1, keepdims=True)
+    np.testing.assert_allclose(jax.vmap(lambda v: ball.quadratic_distance(metric @ v))(u), EPSILON, rtol=1e-4)
+    slope = jnp.array([1.0, -2.0, 0.5])
+    f = lambda x: slope @ x + 3.0  # linear: the antithetic estimate is exact in any metric
+    for perturbation in ("isotropic", "ball"):
+        config = AdversaryConfig(epsilon=EPSILON, sigma=0.3, num_samples=64, perturbation=perturbation)
+        grad = _return_gradient(f, jnp.array([0.01, 0.0, -0.02]), jax.random.PRNGKey(1), ball, config)
+        # Exact up to the sample average of u uᵀ, which is not I at 32 pairs: compare through that average.
+        assert float(jnp.dot(grad, slope) / (jnp.linalg.norm(grad) * jnp.linalg.norm(slope))) > 0.8, perturbation
 
 
 def sampled_toy_objective(x, key):
@@ -151,6 +217,7 @@ def test_degenerate_cases_are_finite():
         (dict(epsilon=0.1, grad_tol=-1.0), "grad_tol"),
         (dict(epsilon=0.1, max_iterations=0), "max_iterations"),
         (dict(epsilon=0.1, num_step_sizes=0), "num_step_sizes"),
+        (dict(epsilon=0.1, perturbation="sphere"), "perturbation"),
     ],
 )
 def test_bad_configs_raise(kwargs, match):

@@ -5,9 +5,12 @@ model over the ellipsoid ``½ (x − x0)ᵀ H0 (x − x0) ≤ ε`` (paper, Eq. 6
 
     target = x0 − sqrt(2ε / gᵀH0⁻¹g) · H0⁻¹g,      p = target − x,      x ← x + α p,
 
-and picks α by backtracking on the sampled objective with the Armijo condition. Because x and the target both lie
-in the (convex) ellipsoid, every iterate does too. Everything is in normalised coordinates (:mod:`wr2l_jax.coords`):
-x0 = 0 is the reference simulator, and σ, ε, H0 and the gradients are all per relative change of φ.
+and picks α by backtracking on the sampled objective with the Armijo condition. Where the physical bounds cut the
+ellipsoid, the target is the minimiser over ellipsoid ∩ box instead (:func:`box_constrained_target`: an active-set
+loop that fixes the coordinates that hit a bound and solves the ellipsoid step over the free ones). Because x and the
+target both lie in the (convex) feasible set, every iterate does too. Everything is in normalised coordinates
+(:mod:`wr2l_jax.coords`): x0 = 0 is the reference simulator, and σ, ε, H0 and the gradients are all per relative
+change of φ.
 
 The trainer calls :func:`phase_one` (a ``lax.while_loop``) or :func:`adversary_step` inside ``jit``, with
 ``J(x, key) -> []`` closed over the current policy (see :func:`wr2l_jax.episodes.return_objective`).
@@ -16,6 +19,7 @@ The trainer calls :func:`phase_one` (a ``lax.while_loop``) or :func:`adversary_s
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -31,6 +35,7 @@ from wr2l_jax.estimators import (
 from wr2l_jax.sharding import shard_batch
 
 Objective = Callable[[jax.Array, jax.Array], jax.Array]  # J(x [d], episode key) -> [] mean return
+PERTURBATIONS = ("isotropic", "ball")
 
 
 @struct.dataclass
@@ -47,6 +52,9 @@ class AdversaryConfig:
       max_iterations: iteration cap of the inner loop.
       num_step_sizes: how many candidate steps the line search tries (all in one batched evaluation).
       antithetic: antithetic pairs in the gradient estimate.
+      perturbation: ``"isotropic"``: the gradient's samples are ``x + σu``, ``u ~ N(0, I)`` in normalised units;
+        ``"ball"``: ``x + σ·√(2ε)·H0^{-1/2}·u``, σ then in units of the ball's own semi-axes (a sample at σ = 1 is
+        as far as the ball reaches in its direction), so short and long axes are probed alike.
     """
 
     epsilon: float
@@ -58,9 +66,12 @@ class AdversaryConfig:
     max_iterations: int = struct.field(pytree_node=False, default=10)
     num_step_sizes: int = struct.field(pytree_node=False, default=6)
     antithetic: bool = struct.field(pytree_node=False, default=True)
+    perturbation: str = struct.field(pytree_node=False, default="isotropic")
 
     def __post_init__(self):
         check_sample_config(sigma=self.sigma, num_samples=self.num_samples, antithetic=self.antithetic)
+        if self.perturbation not in PERTURBATIONS:
+            raise ValueError(f"perturbation = {self.perturbation!r}; allowed: {', '.join(PERTURBATIONS)}")
         checks = {
             "epsilon": (self.epsilon, lambda v: v >= 0.0, ">= 0"),
             "grad_tol": (self.grad_tol, lambda v: v >= 0.0, ">= 0"),
@@ -145,20 +156,80 @@ def closed_form_target(grad: jax.Array, ball: WassersteinBall, epsilon) -> jax.A
     return ball.center - jnp.where(curvature > 0.0, scale, 0.0) * direction
 
 
-def shrink_into_box(point: jax.Array, ball: WassersteinBall) -> jax.Array:
-    """``[d]`` ``point`` moved towards the center until it lies in the box.
+class _ActiveSet(NamedTuple):
+    """Coordinates held at a bound (``fixed`` ``[d]`` bool) and the offsets from the center they are held at."""
 
-    Shrinking towards the center (rather than clipping) keeps a point of the ellipsoid inside it.
+    fixed: jax.Array
+    value: jax.Array
+
+
+def _solve_free(grad: jax.Array, hessian: jax.Array, epsilon, active: _ActiveSet) -> tuple[jax.Array, jax.Array]:
+    """The minimiser of ``gᵀδ`` over ``½ δᵀHδ ≤ ε`` with the fixed coordinates of ``δ`` at their values: ``[d]`` δ
+    and ``[]`` the multiplier λ of the ellipsoid (``g_F + λ (Hδ)_F = 0``).
+
+    With ``a`` the fixed part, ``w = H_FF⁻¹ H_FA a`` and ``y = δ_F + w``, the constraint reads
+    ``½ yᵀH_FF y ≤ ε − ½ aᵀ(H_AA − H_AF H_FF⁻¹ H_FA) a``: the closed form of the unbounded step on a smaller
+    ellipsoid. Masked matrices keep every shape ``[d]``: the fixed block of the system is the identity.
     """
-    offset = point - ball.center
-    room = jnp.where(offset > 0.0, ball.high - ball.center, ball.low - ball.center)
-    ratio = jnp.where(offset != 0.0, room / jnp.where(offset != 0.0, offset, 1.0), jnp.inf)
-    return ball.center + jnp.minimum(1.0, jnp.min(ratio)) * offset
+    free = (~active.fixed).astype(grad.dtype)
+    system = hessian * free[:, None] * free[None, :] + jnp.diag(1.0 - free)
+    a = jnp.where(active.fixed, active.value, 0.0)
+    coupling = free * (hessian @ a)
+    w = jnp.linalg.solve(system, coupling)
+    g = free * grad
+    norm = jnp.linalg.norm(g)
+    unit = g / jnp.where(norm > 0.0, norm, 1.0)
+    z = jnp.linalg.solve(system, unit)
+    curvature = unit @ z
+    budget = jnp.maximum(2.0 * epsilon - (a @ hessian @ a - coupling @ w), 0.0)
+    scale = jnp.where(curvature > 0.0, jnp.sqrt(budget / jnp.where(curvature > 0.0, curvature, 1.0)), 0.0)
+    delta = jnp.where(active.fixed, a, -scale * z - w)
+    return delta, jnp.where(scale > 0.0, norm / jnp.where(scale > 0.0, scale, 1.0), 0.0)
+
+
+def box_constrained_target(grad: jax.Array, ball: WassersteinBall, epsilon) -> jax.Array:
+    """``[d]`` argmin of ``gᵀx`` over the ellipsoid ∩ the box ``[low, high]``.
+
+    Without binding bounds this is :func:`closed_form_target`. Otherwise a primal active-set loop (at most ``3d``
+    rounds inside the jit, one change per round): if the current solution (:func:`_solve_free`) leaves the box,
+    the bound that the segment from the center to it crosses first is fixed; else a fixed coordinate whose KKT
+    multiplier has the wrong sign (the objective pulls it back inside) is freed; else the set is optimal and stays.
+    A coordinate whose reference sits on its bound (a zero armature) therefore stays there while the others still
+    reach the ellipsoid's surface. The result is finally clipped to the box and pulled into the ellipsoid (towards
+    the center, which keeps it in the box) against rounding.
+    """
+    low, high = ball.low - ball.center, ball.high - ball.center
+    d = grad.shape[0]
+
+    def round_(_, active: _ActiveSet) -> _ActiveSet:
+        delta, lam = _solve_free(grad, ball.hessian, epsilon, active)
+        bound = jnp.where(delta > high, high, low)
+        leaving = ~active.fixed & ((delta < low) | (delta > high))
+        # Where the segment 0 → δ crosses each violated bound (the box holds the center, so t ∈ [0, 1)).
+        crossing = jnp.where(leaving, bound / jnp.where(leaving, delta, 1.0), jnp.inf)
+        first = jnp.argmin(crossing)
+        pull = grad + lam * (ball.hessian @ delta)  # ≥ 0 at a held lower bound, ≤ 0 at a held upper one
+        at_low = active.value <= low
+        wrongness = jnp.where(active.fixed, jnp.where(at_low, -pull, pull), -jnp.inf)
+        worst = jnp.argmax(wrongness)
+        add = jnp.any(leaving)
+        release = ~add & (wrongness[worst] > 0.0)
+        fixed = active.fixed.at[first].set(active.fixed[first] | add)
+        fixed = fixed.at[worst].set(fixed[worst] & ~release)
+        value = jnp.where(add, active.value.at[first].set(bound[first]), active.value)
+        return _ActiveSet(fixed=fixed, value=value)
+
+    start = _ActiveSet(fixed=jnp.zeros(d, bool), value=jnp.zeros_like(grad))
+    active = jax.lax.fori_loop(0, 3 * d, round_, start)
+    delta = jnp.clip(_solve_free(grad, ball.hessian, epsilon, active)[0], low, high)
+    quad = 0.5 * delta @ ball.hessian @ delta
+    shrink = jnp.where(quad > epsilon, jnp.sqrt(epsilon / jnp.where(quad > 0.0, quad, 1.0)), 1.0)
+    return ball.center + shrink * delta
 
 
 def search_direction(grad: jax.Array, x: jax.Array, ball: WassersteinBall, epsilon) -> jax.Array:
-    """``[d]`` p = target − x, the target being the closed-form minimiser shrunk into the box."""
-    return shrink_into_box(closed_form_target(grad, ball, epsilon), ball) - x
+    """``[d]`` p = target − x, the target being the minimiser of the linear model over ellipsoid ∩ box."""
+    return box_constrained_target(grad, ball, epsilon) - x
 
 
 def _line_search(f, x, direction, slope, config: AdversaryConfig):
@@ -178,6 +249,24 @@ def _line_search(f, x, direction, slope, config: AdversaryConfig):
     return jnp.where(found, alphas[first], 0.0), jnp.where(found, trial[first], current)
 
 
+def ball_metric(ball: WassersteinBall, epsilon) -> jax.Array:
+    """``[d, d]`` L = √(2ε)·H0^{-1/2}: maps the unit sphere onto the ellipsoid's surface (ε floored at 1e-12 so L
+    stays invertible; at ε = 0 the target is the center anyway)."""
+    eigenvalues, vectors = jnp.linalg.eigh(ball.hessian)
+    return jnp.sqrt(2.0 * jnp.maximum(epsilon, 1e-12)) * (vectors / jnp.sqrt(eigenvalues)) @ vectors.T
+
+
+def _return_gradient(f, x: jax.Array, key: jax.Array, ball: WassersteinBall, config: AdversaryConfig) -> jax.Array:
+    """``[d]`` Proposition 1's estimate of ∇J at ``x``; with ``perturbation="ball"`` estimated for ``y ↦ f(x + Ly)``
+    at ``y = 0`` and mapped back, ``∇_x = L^{-1} ∇_y`` (``L`` symmetric)."""
+    sample = dict(sigma=config.sigma, num_samples=config.num_samples, antithetic=config.antithetic)
+    if config.perturbation == "isotropic":
+        return smoothed_value_and_gradient(f, x, key, **sample).grad
+    metric = ball_metric(ball, config.epsilon)
+    grad_y = smoothed_value_and_gradient(lambda y: f(x + metric @ y), jnp.zeros_like(x), key, **sample).grad
+    return jnp.linalg.solve(metric, grad_y)
+
+
 def adversary_step(
     objective: Objective, ball: WassersteinBall, state: AdversaryState, key: jax.Array, config: AdversaryConfig
 ) -> AdversaryState:
@@ -188,13 +277,11 @@ def adversary_step(
     """
     grad_key, episode_key = jax.random.split(key)
     f = lambda x: objective(x, episode_key)
-    estimate = smoothed_value_and_gradient(
-        f, state.x, grad_key, sigma=config.sigma, num_samples=config.num_samples, antithetic=config.antithetic
-    )
-    grad_norm = jnp.linalg.norm(estimate.grad)
+    grad = _return_gradient(f, state.x, grad_key, ball, config)
+    grad_norm = jnp.linalg.norm(grad)
     moving = grad_norm > config.grad_tol
-    direction = jnp.where(moving, search_direction(estimate.grad, state.x, ball, config.epsilon), 0.0)
-    alpha, value = _line_search(f, state.x, direction, estimate.grad @ direction, config)
+    direction = jnp.where(moving, search_direction(grad, state.x, ball, config.epsilon), 0.0)
+    alpha, value = _line_search(f, state.x, direction, grad @ direction, config)
     x = state.x + alpha * direction
     return AdversaryState(
         x=x,
