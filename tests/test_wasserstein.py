@@ -43,7 +43,7 @@ def test_deterministic_w_vanishes_at_the_reference_and_grows_quadratically(cartp
 
 def test_zero_order_h0_matches_autodiff_on_cartpole(cartpole):
     task, params, coords, bucket, w = cartpole
-    exact = W.autodiff_hessian(task, params, coords, bucket)
+    exact = W.gauss_newton_hessian(task, params, coords, bucket)
     np.testing.assert_allclose(exact, jax.hessian(w)(jnp.zeros(2)), rtol=1e-3, atol=1e-6)
     estimate = jax.jit(lambda k: smoothed_hessian(w, jnp.zeros(2), k, sigma=0.05, num_samples=16384))(
         jax.random.PRNGKey(1)
@@ -110,7 +110,7 @@ def test_zero_order_h0_matches_autodiff_on_inverted_pendulum():
     coords = Coords.from_parameterization(params)
     bucket = W.collect_bucket(task, task.base_model, jax.random.PRNGKey(0), num_envs=2, num_steps=4)
     w = W.wasserstein_objective(task, params, coords, bucket)
-    exact = W.autodiff_hessian(task, params, coords, bucket)
+    exact = W.gauss_newton_hessian(task, params, coords, bucket)
     estimate = jax.jit(lambda k: smoothed_hessian(w, jnp.zeros(1), k, sigma=0.05, num_samples=4096))(
         jax.random.PRNGKey(1)
     )

@@ -4,8 +4,10 @@
 
 The bucket of (s, a) pairs is collected once at φ0 with a uniformly random policy (:func:`collect_bucket`); it keeps
 the full simulator states, so every successor is computed from exactly the same state under φ and under φ0.
-Distances are measured in the task's ``state_vector`` space (``qpos, qvel`` for MJX) with each dimension divided by
-a per-dimension scale (default: its spread over the bucket), so positions, angles and velocities weigh alike.
+Distances are measured in the task's ``state_vector`` space (``qpos, qvel`` for MJX), each dimension divided by a
+per-dimension scale: ``"raw"`` (the paper's definition: every scale 1, so W is in squared state units and ε means
+what the paper's ε means) or ``"bucket_std"`` (each dimension's spread over the bucket, so positions, angles and
+velocities weigh alike; W is then dimensionless but depends on the bucket's draw).
 
 - Deterministic dynamics (:func:`wasserstein_objective`): each P is a Dirac, W2² is the squared scaled distance of
   the two successors.
@@ -13,7 +15,8 @@ a per-dimension scale (default: its spread over the bucket), so positions, angle
   successor; W2² between successor samples, exactly (ott-jax's optimal matching) or by the Gaussian closed form.
 
 All objectives take normalised parameters ``x`` ``[d]`` (:mod:`wr2l_jax.coords`). H0 is their Hessian at ``x = 0``:
-``estimators.smoothed_hessian`` (Proposition 2) or, as a cross-check through the simulator, :func:`autodiff_hessian`.
+exactly the Gauss–Newton matrix of the successors (:func:`gauss_newton_hessian`, forward-mode autodiff through the
+simulator step), or the paper's zero-order estimate (``estimators.smoothed_hessian``, Proposition 2).
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ from ott.tools import unreg
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import Parameterization
+
+STATE_SCALES = ("raw", "bucket_std")
 
 
 @struct.dataclass
@@ -54,15 +59,18 @@ def _uniform_actions(task: Task, key: jax.Array, num: int) -> jax.Array:
 
 
 def collect_bucket(
-    task: Task, model: Any, key: jax.Array, *, num_envs: int, num_steps: int, state_scale=None, min_scale=1e-3
+    task: Task, model: Any, key: jax.Array, *, num_envs: int, num_steps: int, state_scale="raw", min_scale=1e-3
 ) -> Bucket:
     """Roll ``num_envs`` worlds for ``num_steps`` uniformly random actions under the reference ``model``.
 
     Returns all ``B = num_envs · num_steps`` (state, action) pairs. A world that ends is reset in place, so every
-    recorded state is a live pre-step state and the bucket's size is fixed. ``state_scale`` ``[n]`` defaults to the
-    standard deviation of each state-vector dimension over the bucket, floored at ``min_scale`` times the largest
-    one so a dimension that never moves is not blown up.
+    recorded state is a live pre-step state and the bucket's size is fixed. ``state_scale``: ``"raw"`` (every
+    dimension 1: the paper's W), ``"bucket_std"`` (the standard deviation of each state-vector dimension over the
+    bucket, floored at ``min_scale`` times the largest one so a dimension that never moves is not blown up), or an
+    explicit ``[n]`` array.
     """
+    if isinstance(state_scale, str) and state_scale not in STATE_SCALES:
+        raise ValueError(f"state_scale = {state_scale!r}; allowed: {', '.join(STATE_SCALES)} or an [n] array")
     reset_key, run_key = jax.random.split(key)
     reset = jax.vmap(task.reset, in_axes=(None, 0))
     step = jax.vmap(task.step, in_axes=(None, 0, 0))
@@ -80,8 +88,11 @@ def collect_bucket(
     _, (states, actions) = jax.lax.scan(advance, initial, jax.random.split(run_key, num_steps))
     flatten = lambda leaf: leaf.reshape((num_envs * num_steps,) + leaf.shape[2:])
     states, actions = jax.tree.map(flatten, states), flatten(actions)
-    if state_scale is None:
-        spread = jnp.std(jax.vmap(task.state_vector)(states), axis=0)
+    vectors = jax.vmap(task.state_vector)(states)
+    if isinstance(state_scale, str) and state_scale == "raw":
+        state_scale = jnp.ones(vectors.shape[1:], vectors.dtype)
+    elif isinstance(state_scale, str):
+        spread = jnp.std(vectors, axis=0)
         state_scale = jnp.maximum(spread, min_scale * jnp.max(spread))
     return Bucket(states=states, actions=actions, state_scale=jnp.asarray(state_scale))
 
@@ -97,11 +108,15 @@ def scaled_successors(task: Task, model: Any, bucket: Bucket) -> jax.Array:
     return jax.vmap(successor)(bucket.states, bucket.actions) / bucket.state_scale
 
 
-def _successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket):
-    """``x [d] -> [B, n]`` scaled successors at normalised parameters (clipped into the physical bounds)."""
+def _successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket, clip=True):
+    """``x [d] -> [B, n]`` scaled successors at normalised parameters, clipped into the physical bounds first unless
+    ``clip`` is off (derivatives at a bound: a clip there would halve them)."""
 
     def at(x: jax.Array) -> jax.Array:
-        model = model_at(parameterization, coords, task.base_model, x)
+        if clip:
+            model = model_at(parameterization, coords, task.base_model, x)
+        else:
+            model = parameterization.apply(task.base_model, coords.to_physical(x))
         return scaled_successors(task, model, bucket)
 
     return at
@@ -191,15 +206,17 @@ def stochastic_wasserstein_objective(
     return objective
 
 
-def autodiff_hessian(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket) -> jax.Array:
-    """``[d, d]`` H0 of :func:`wasserstein_objective` at ``x = 0`` by autodiff through the simulator step.
+def gauss_newton_hessian(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket) -> jax.Array:
+    """``[d, d]`` H0 of :func:`wasserstein_objective` at ``x = 0``, exactly, by autodiff through the simulator step.
 
     With residuals ``r_b(x)`` = scaled successor under ``x`` minus under the reference, ``W = mean_b ‖r_b‖²`` and
     ``∇²W = mean_b 2 (J_bᵀJ_b + Σ_i r_bi ∇²r_bi)``; at ``x = 0`` every ``r_b`` vanishes, so ``H0 = mean_b 2 J_bᵀJ_b``
-    exactly and only first derivatives are needed. They are forward mode (``jacfwd``): MJX's constraint solver is a
-    ``while_loop``, which reverse mode cannot differentiate, and the second-order forward pass would multiply the
-    vanishing residuals by derivatives of the solver that can be non-finite (0 · NaN). The cross-check for the
-    zero-order estimate ``smoothed_hessian(w, zeros(d), key, ...)`` on differentiable tasks.
+    (the Gauss–Newton matrix, positive semi-definite by construction) and only first derivatives are needed. They
+    are forward mode (``jacfwd``, ``d`` tangents): MJX's constraint solver is a ``while_loop``, which reverse mode
+    cannot differentiate, and a second-order pass would multiply the vanishing residuals by derivatives of the
+    solver that can be non-finite (0 · NaN). The derivative is taken without the bound clip, so a parameter whose
+    reference sits on its bound (a zero armature) gets its one-sided derivative, not half of it.
     """
-    jacobians = jax.jacfwd(_successors_at(task, parameterization, coords, bucket))(jnp.zeros_like(coords.reference))
+    successors = _successors_at(task, parameterization, coords, bucket, clip=False)
+    jacobians = jax.jacfwd(successors)(jnp.zeros_like(coords.reference))  # [B, n, d]
     return 2.0 * jnp.einsum("bni,bnj->ij", jacobians, jacobians) / jacobians.shape[0]
