@@ -17,8 +17,8 @@ import pytest
 
 from wr2l_jax.episodes import episode_returns
 from wr2l_jax.train.config import RandomizationConfig, TrainConfig, WR2LConfig, preset
-from wr2l_jax.train.randomization import num_selected, sample_box, worst_fraction
-from wr2l_jax.train.run import restore_checkpoint, train_run
+from wr2l_jax.train.randomization import num_selected, sample_systems, worst_fraction
+from wr2l_jax.train.run import restore_checkpoint, train_run, train_runs
 from wr2l_jax.train.trainer import make_train
 
 CARTPOLE = preset("cartpole", "smoke", outer_iterations=6, chunk=1)
@@ -44,7 +44,7 @@ def test_cartpole_run_writes_its_directory(cartpole_run):
     assert summary["env_steps"] == 6 * CARTPOLE.env_steps_per_outer
     assert set(summary["worst_case_phi"]) == {"pole.length"}
     # The worst case stays inside the ball (second-order model, with the adversary's tolerance).
-    assert all(r["wasserstein"] <= CARTPOLE.wr2l.epsilon * (1 + 1e-4) + 1e-7 for r in rows)
+    assert all(r["wasserstein_model"] <= CARTPOLE.wr2l.epsilon * (1 + 1e-4) + 1e-7 for r in rows)
     with open(os.path.join(out, "config.json")) as f:
         assert TrainConfig.from_json(json.load(f)) == CARTPOLE
 
@@ -75,7 +75,7 @@ def test_fused_train_equals_chunks_and_vmaps_over_epsilon():
     chex.assert_trees_all_close(fused.ppo.params, state.ppo.params, rtol=1e-5, atol=1e-6)
     states, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(None, 0)))(jax.random.PRNGKey(0),
                                                                           np.array([0.0, 0.05], np.float32))
-    assert metrics["wasserstein"].shape == (2, 2)
+    assert metrics["wasserstein_model"].shape == (2, 2)
     np.testing.assert_allclose(metrics["phi_distance"][0], 0.0, atol=1e-6)  # ε = 0 pins φ at φ0
 
 
@@ -120,7 +120,7 @@ def test_hopper_smoke_run_checkpoints_and_restores(tmp_path):
     summary = train_run(config, str(tmp_path / "hopper"), progress=False)
     assert np.isfinite(summary["return_nominal"]) and summary["outer_iterations"] == 1
     assert set(summary["worst_case_phi"]) == {"torso.density", "ground.friction"}
-    assert summary["wasserstein"] <= config.wr2l.epsilon * (1 + 1e-4) + 1e-7
+    assert summary["wasserstein_model"] <= config.wr2l.epsilon * (1 + 1e-4) + 1e-7
     assert summary["phi0"] == {"torso.density": 1750.0, "ground.friction": 2.0}  # the paper's φ0
     trainer = make_train(config)
     restored = _final_state(str(tmp_path / "hopper"), trainer)
@@ -156,60 +156,79 @@ def test_existing_run_needs_resume(cartpole_run):
         train_run(CARTPOLE, cartpole_run[0], progress=False)
 
 
-def _world(models, i: int):
-    """World ``i``'s model out of a batch whose perturbed leaves carry the world axis (the others are shared)."""
-    return jax.tree.map(lambda leaf: leaf[i] if np.ndim(leaf) else leaf, models)
-
-
-def test_domain_randomisation_draws_one_phi_per_world_inside_its_box():
-    """Every world's model is the task's own model at a φ of the box φ0·(1 ± r), clipped into the bounds."""
+def test_domain_randomisation_draws_a_system_per_episode_inside_its_box():
+    """A reset draws x from the box φ0·(1 ± r) (clipped into the bounds); the step runs under apply(base, x)."""
     r = 0.4
     trainer = make_train(preset("cartpole", "smoke", algo="dr", params="2d",
                                 randomization=RandomizationConfig(half_width=r)))
-    models = jax.jit(trainer.world_models)(jax.random.PRNGKey(0))
-    length, cart_mass = 2.0 * np.asarray(models.pole_half_length), np.asarray(models.cart_mass)
-    n = trainer.config.ppo.static.num_envs
-    assert length.shape == cart_mass.shape == (n,)
-    ref = dict(zip(trainer.parameterization.names, np.asarray(trainer.coords.reference), strict=True))
-    for values, name in ((length, "pole.length"), (cart_mass, "cart.mass")):
-        assert np.all(np.abs(values / ref[name] - 1.0) <= r + 1e-6), name
-        assert len(np.unique(values)) == n, name  # independent draws per world
-    for world in range(n):
-        own = trainer.parameterization.apply(trainer.task.base_model, np.array([length[world], cart_mass[world]]))
-        chex.assert_trees_all_close(_world(models, world), own, rtol=1e-6)
-    again = jax.jit(trainer.world_models)(jax.random.PRNGKey(1))
-    assert not np.allclose(again.pole_half_length, models.pole_half_length)  # redrawn with each key
+    task, base = trainer.ppo.task, trainer.task
+    keys = jax.random.split(jax.random.PRNGKey(0), 64)
+    states = jax.jit(jax.vmap(task.reset, in_axes=(None, 0)))(task.base_model, keys)
+    xs = np.asarray(states.physics.x)
+    assert np.all(np.abs(xs) <= r + 1e-6) and len(np.unique(xs[:, 0])) == 64  # independent draws per episode
+    action = jnp.full((64, 1), 0.3)
+    stepped = jax.jit(jax.vmap(task.step, in_axes=(None, 0, 0)))(task.base_model, states, action)
+    np.testing.assert_array_equal(stepped.physics.x, xs)  # the episode keeps its system
+    for i in (0, 17):
+        own = trainer.model_at(jnp.asarray(xs[i]))
+        one = jax.tree.map(lambda leaf, i=i: leaf[i], states)
+        inner = one.replace(physics=one.physics.physics)
+        expected = base.step(own, inner, action[i])
+        np.testing.assert_allclose(stepped.obs[i], expected.obs, rtol=1e-6)
 
 
-def test_domain_randomisation_trains_with_a_model_per_world():
-    """``algo="dr"`` on hopper (MJX): Phase I skipped, φ stays at φ0, PPO runs every world under its own model."""
+def test_a_dr_world_keeps_its_system_until_its_episode_ends():
+    """Across PPO iterations and outer iterations: a world's system changes only where its episode ended."""
+    smoke = preset("cartpole", "smoke")
+    short = dataclasses.replace(smoke.ppo, static=dataclasses.replace(smoke.ppo.static, num_steps=4,
+                                                                        num_minibatches=2, num_envs=16))
+    config = preset("cartpole", "smoke", algo="dr", outer_iterations=6, chunk=1, ppo_iterations=1, ppo=short)
+    trainer = make_train(config)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    chunk = jax.jit(trainer.train_chunk)
+    seen_continued = seen_new = 0
+    for _ in range(config.outer_iterations):
+        before = state.ppo.rollout
+        state, metrics = chunk(state)
+        after = state.ppo.rollout
+        continued = np.asarray(after.episode_length) == np.asarray(before.episode_length) + 4
+        x0, x1 = np.asarray(before.env.physics.x), np.asarray(after.env.physics.x)
+        np.testing.assert_array_equal(x1[continued], x0[continued])
+        assert np.all(x1[~continued] != x0[~continued])  # a new episode drew a new system
+        seen_continued, seen_new = seen_continued + continued.sum(), seen_new + (~continued).sum()
+    assert seen_continued > 0 and seen_new > 0
+    np.testing.assert_array_equal(state.x, 0.0)
+    assert np.isnan(metrics["return_worst"]).all() and "adversary_env_steps" not in metrics
+
+
+def test_domain_randomisation_trains_on_mjx_hopper():
+    """``algo="dr"`` on hopper (MJX): Phase I skipped, φ stays at φ0, every world under its own torso density."""
     config = preset("hopper", "smoke", algo="dr", outer_iterations=1, chunk=1)
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     state, metrics = jax.jit(trainer.train_chunk)(state)
     assert int(state.ppo.env_steps) == config.env_steps_per_outer
     np.testing.assert_array_equal(state.x, 0.0)
-    assert np.isnan(metrics["return_worst"]).all() and "adversary_env_steps" not in metrics
     assert np.isfinite(metrics["return_nominal"]).all() and np.isfinite(metrics["policy_loss"]).all()
-    masses = trainer.world_models(jax.random.PRNGKey(2)).body_mass
-    assert masses.shape[0] == config.ppo.static.num_envs and np.ptp(np.asarray(masses)[:, 1]) > 0  # torso varies
+    xs = np.asarray(state.ppo.rollout.env.physics.x)
+    assert xs.shape == (config.ppo.static.num_envs, 2) and np.ptp(xs[:, 0]) > 0
 
 
-def test_worst_fraction_picks_the_lowest_scores_and_cycles_them_over_the_worlds():
+def test_worst_fraction_picks_the_lowest_scores():
     scores = jnp.array([5.0, 1.0, 3.0, 0.0, 4.0])
-    xs = jnp.arange(10.0).reshape(5, 2)
-    world_xs, selected = worst_fraction(scores, xs, 0.4, num_worlds=5)
-    np.testing.assert_array_equal(selected, [3, 1])
-    np.testing.assert_array_equal(world_xs, xs[np.array([3, 1, 3, 1, 3])])
+    np.testing.assert_array_equal(worst_fraction(scores, 0.4), [3, 1])
     assert [num_selected(f, 64) for f in (0.1, 1e-6, 0.5, 1.0)] == [7, 1, 32, 64]
 
 
-def test_sample_box_stays_inside_the_box_and_the_physical_bounds():
+@pytest.mark.parametrize("distribution", ["uniform", "truncated_normal"])
+def test_source_distributions_stay_inside_the_box_and_the_physical_bounds(distribution):
     trainer = make_train(preset("cartpole", "smoke", algo="dr", params="2d"))
-    xs = np.asarray(sample_box(jax.random.PRNGKey(0), 4096, trainer.coords, 2.0))
+    xs = np.asarray(sample_systems(jax.random.PRNGKey(0), 4096, trainer.coords, 2.0, distribution))
     low, high = np.asarray(trainer.coords.x_low), np.asarray(trainer.coords.x_high)
     assert np.all(xs >= np.maximum(-2.0, low) - 1e-6) and np.all(xs <= np.minimum(2.0, high) + 1e-6)
     assert xs[:, 0].min() == pytest.approx(low[0])  # pole length 0.05 m: the box reaches past it, so it is clipped
+    spread = np.std(xs[:, 1])  # cart mass: not clipped; uniform on ±2 has std 2/√3, N(0, 1) cut at ±2σ 0.88
+    assert spread == pytest.approx(2 / np.sqrt(3) if distribution == "uniform" else 0.880, rel=0.05)
 
 
 def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
@@ -218,21 +237,40 @@ def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     key = jax.random.PRNGKey(7)
-    selection = jax.jit(trainer.epopt_selection)(state.ppo, key)
+    worlds = jax.jit(lambda s, k: trainer.algorithm.worlds(trainer, s, k))(state, key)
     # Each candidate scored on its own, through the task's own model and whole episodes, with the shared key.
-    _, k_score = jax.random.split(key)
+    k_draw, k_score = jax.random.split(key)
+    candidates = np.asarray(trainer.ppo.task.draw_many(k_draw, 8))
     act = trainer.ppo.act_fn(state.ppo, False)
     wr2l = config.wr2l
-    expected = [np.mean(episode_returns(trainer.task, trainer.parameterization.apply(
-        trainer.task.base_model, trainer.coords.to_physical(x)), act, k_score, num_episodes=wr2l.episodes,
-        max_steps=wr2l.episode_steps)) for x in np.asarray(selection.candidates)]
-    np.testing.assert_allclose(selection.scores, expected, rtol=1e-5)
-    assert set(np.asarray(selection.selected).tolist()) == set(np.argsort(expected, kind="stable")[:2].tolist())
-    worlds = trainer.models_at(selection.world_xs)
-    chosen = 2.0 * np.asarray(trainer.models_at(selection.candidates[selection.selected]).pole_half_length)
-    assert set(np.round(2.0 * np.asarray(worlds.pole_half_length), 5)) == set(np.round(chosen, 5))
+    expected = [np.mean(episode_returns(trainer.task, trainer.model_at(jnp.asarray(x)), act, k_score,
+                                        num_episodes=wr2l.episodes, max_steps=wr2l.episode_steps)) for x in candidates]
+    worst = np.argsort(expected, kind="stable")[:2]
+    np.testing.assert_allclose(np.sort(np.asarray(worlds.model.pool)[:, 0]), np.sort(candidates[worst, 0]),
+                               rtol=1e-6)
+    np.testing.assert_allclose(worlds.worst_return, min(expected), rtol=1e-5)
+    np.testing.assert_allclose(worlds.metrics["epopt_cvar"], np.mean(np.asarray(expected)[worst]), rtol=1e-5)
 
     state, metrics = jax.jit(trainer.train_chunk)(state)
     assert int(state.ppo.env_steps) == 2 * config.env_steps_per_outer
     np.testing.assert_array_equal(metrics["adversary_env_steps"], 8 * wr2l.episodes * wr2l.episode_steps)
     assert np.all(metrics["epopt_cvar"] >= metrics["return_worst"]) and np.isfinite(metrics["policy_loss"]).all()
+
+
+def test_runs_trained_together_equal_runs_trained_alone(cartpole_run, tmp_path):
+    """Seeds and ε vmapped in one program give each run what it gets alone, in its own directory."""
+    other = dataclasses.replace(CARTPOLE, seed=1, wr2l=dataclasses.replace(CARTPOLE.wr2l, epsilon=0.05))
+    dirs = [str(tmp_path / "a"), str(tmp_path / "b")]
+    summaries = train_runs([CARTPOLE, other], dirs, progress=False)
+    alone = train_run(other, str(tmp_path / "b-alone"), progress=False)
+    assert [s["trained_together"] for s in summaries] == [2, 2] and summaries[1]["epsilon"] == pytest.approx(0.05)
+    trainer = make_train(CARTPOLE)
+    for together, single in ((dirs[0], cartpole_run[0]), (dirs[1], str(tmp_path / "b-alone"))):
+        a, b = _final_state(together, trainer), _final_state(single, trainer)
+        chex.assert_trees_all_close(a.ppo.params, b.ppo.params, rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-4, atol=1e-6)
+    assert summaries[1]["worst_case_phi"] == pytest.approx(alone["worst_case_phi"], rel=1e-4)
+    assert set(summaries[0]["ball_reach"]) == {"pole.length"}
+    with pytest.raises(ValueError, match="differ only in seed and wr2l.epsilon"):
+        train_runs([CARTPOLE, dataclasses.replace(CARTPOLE, algo="ppo")], [str(tmp_path / "c"), str(tmp_path / "d")],
+                   progress=False)

@@ -23,11 +23,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from wr2l_jax.bench.harness import bench_config, format_table, run_bench
 
     cfg = bench_config(args.env, quick=args.quick, batch=args.batch)
-    result = run_bench(cfg, command=_command(args))
     os.makedirs(args.out, exist_ok=True)
     path = os.path.join(args.out, "bench.json")
-    with open(path, "w") as f:
-        json.dump(result, f, indent=2)
+
+    def write(document: dict) -> None:  # after every measurement: a run cut off keeps what it measured
+        with open(path, "w") as f:
+            json.dump(document, f, indent=2)
+
+    result = run_bench(cfg, command=_command(args), on_part=write)
     print(format_table(result))
     print(f"wrote {path}")
     return 0

@@ -126,17 +126,17 @@ def _training_programs(trainer: Trainer, state: TrainerState) -> dict[str, tuple
 
     def gradient(s: TrainerState, k: jax.Array):
         k_grad, k_episode = jax.random.split(k)  # as adversary_step: one episode key for every perturbation
-        f = lambda x: trainer._objective(s.ppo)(x, k_episode)
+        f = lambda x: trainer.objective(s.ppo)(x, k_episode)
         return smoothed_value_and_gradient(f, s.x, k_grad, sigma=wr2l.sigma, num_samples=wr2l.grad_samples)
 
     model = trainer.nominal_model
     return {
-        "phase_one": (trainer._phase_one, (state, key)),
+        "phase_one": (trainer.phase_one, (state, key)),
         "gradient": (gradient, (state, key)),
         "ppo_run": (lambda p, m, k: trainer.ppo.run(p, m, k, cfg.ppo_iterations), (state.ppo, model, key)),
         "rollout": (trainer.ppo.collect, (state.ppo, model, key)),
         "nominal_eval": (trainer.nominal_return, (state.ppo, key)),
-        "h0_estimate": (trainer.estimate_ball, (key,)),
+        "h0_estimate": (lambda k: trainer.estimate_ball(trainer.collect_bucket(k), k), (key,)),
     }
 
 
@@ -319,10 +319,30 @@ def _log(message: str) -> None:
     print(f"[bench {time.strftime('%H:%M:%S')}] {message}", flush=True)
 
 
-def run_bench(cfg: BenchConfig, command: str = "") -> dict:
-    """Every measurement of ``cfg``; returns the ``bench.json`` document (see ``docs/benchmarks.md``)."""
+def run_bench(cfg: BenchConfig, command: str = "", on_part=None) -> dict:
+    """Every measurement of ``cfg``; returns the ``bench.json`` document (see ``docs/benchmarks.md``).
+
+    ``on_part(document)``, if given, receives the document so far after each measurement (``complete`` False
+    until the end), so a run cut off keeps what it measured."""
     device = jax.devices()[0]
     _log(f"{device.platform} {device.device_kind}, jax {jax.__version__}, env {cfg.env}, quick={cfg.quick}")
+    document = {
+        "schema": SCHEMA,
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "command": command,
+        "device": {"platform": device.platform, "kind": device.device_kind, "count": jax.device_count()},
+        "jax": jax.__version__,
+        "matmul_precision": str(jax.config.jax_default_matmul_precision),
+        "env": cfg.env,
+        "quick": cfg.quick,
+        "complete": False,
+    }
+
+    def part(**entries) -> None:
+        document.update(entries)
+        if on_part is not None:
+            on_part(document)
+
     trainer = make_train(cfg.train)
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(cfg.train.seed)))
 
@@ -351,34 +371,24 @@ def run_bench(cfg: BenchConfig, command: str = "") -> dict:
         piece_s[name], out = median_seconds(fn, args, cfg.repeats)
         if name == "phase_one":
             adversary_iterations = int(out.iteration)
+    part(raw=raw)
     ceiling = _ceiling(raw, cfg.env, cfg.train.ppo.static.num_envs, per_world_phi=False)
     training = _training_result(cfg, trainer, chunk_s, compile_s, jax.device_get(chunk_metrics), piece_s,
                                 adversary_iterations, ceiling)
     _log(f"training {training['env_steps_per_s']:,.0f} env-steps/s")
+    part(training=training)
 
     first_chunk_s, eval_s, eval_out = _time_evaluation(ev, state.ppo)
     eval_ceiling = _ceiling(raw, cfg.env, ev.chunk_worlds, per_world_phi=True)
     evaluation = {**_evaluation_result(cfg, ev, eval_s, eval_out, eval_ceiling),
                   "first_chunk_with_compile_s": first_chunk_s}
     _log(f"evaluation {evaluation['stepped_env_steps_per_s']:,.0f} stepped env-steps/s")
+    part(evaluation=evaluation)
 
     cpu = _cpu_result(cfg, trainer, state)
     _log(f"cpu rollout {cpu['rollout']['env_steps_per_s']:,.0f} env-steps/s on {cfg.cpu_workers} processes")
-    return {
-        "schema": SCHEMA,
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "command": command,
-        "device": {"platform": device.platform, "kind": device.device_kind, "count": jax.device_count()},
-        "jax": jax.__version__,
-        "matmul_precision": str(jax.config.jax_default_matmul_precision),
-        "env": cfg.env,
-        "quick": cfg.quick,
-        "raw": raw,
-        "training": training,
-        "evaluation": evaluation,
-        "cpu": cpu,
-        "ratios": _ratios(cfg, training, evaluation, cpu),
-    }
+    part(cpu=cpu, ratios=_ratios(cfg, training, evaluation, cpu), complete=True)
+    return document
 
 
 class _Row(NamedTuple):

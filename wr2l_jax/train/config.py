@@ -12,12 +12,16 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from wr2l_jax import config_paths
+from wr2l_jax.adversary import PERTURBATIONS
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
 from wr2l_jax.ppo.presets import default_config
+from wr2l_jax.train import algorithms
+from wr2l_jax.train.randomization import DISTRIBUTIONS
+from wr2l_jax.wasserstein import STATE_SCALES
 
-ALGOS = ("wr2l", "ppo", "dr", "epopt")
-SAMPLING_ALGOS = ("dr", "epopt")  # PPO worlds under random systems, one model per world
+HESSIANS = ("gauss_newton", "zero_order")
 PRESETS = ("paper", "smoke")
 
 
@@ -32,14 +36,26 @@ class WR2LConfig:
     """Phase I settings (the adversary) and the estimates it rests on.
 
     Attributes:
-      epsilon: radius ε ≥ 0 of the average-Wasserstein ball (normalised coordinates, see :mod:`wr2l_jax.coords`).
-      sigma: Gaussian-smoothing size σ > 0 of the return gradient (relative change of φ).
+      epsilon: radius ε ≥ 0 of the ball ``W(φ) ≤ ε``, W the mean over the bucket's (s, a) pairs of the squared
+        distance between the successor state under φ and under φ0 (``state_vector``: qpos and qvel for MJX tasks),
+        each dimension divided by ``state_scale``; Phase I uses the second-order model ``½ xᵀH0x`` of W. With
+        ``state_scale="raw"`` ε is in squared state units, the paper's definition; ``wr2l ball`` prints what a
+        given ε reaches in parameter units.
+      sigma: Gaussian-smoothing size σ > 0 of the return gradient (relative change of φ; with
+        ``perturbation="ball"`` a fraction of the ball's semi-axis in each direction).
+      hessian: how H0 is computed: ``gauss_newton`` (exact: ``2·mean(JᵀJ)`` of the successors' Jacobian in φ by
+        forward-mode autodiff, positive semi-definite) or ``zero_order`` (the paper's Prop. 2 estimate from
+        ``hessian_samples`` perturbations, floored to positive definite).
+      state_scale: ``raw`` (the paper's W, state units) or ``bucket_std`` (each state dimension divided by its
+        spread over the bucket: dimensionless, but dependent on the bucket's draw).
+      perturbation: samples of the return gradient: ``isotropic`` (σ·u in normalised units) or ``ball``
+        (σ·√(2ε)·H0^{-1/2}·u, in the ball's own metric).
       grad_samples: J evaluations per gradient estimate (even: antithetic pairs).
       adversary_iterations: Phase I iterations per outer iteration (warm-started from the last worst case).
       step_sizes: candidate steps of the batched Armijo backtracking.
       episodes: episodes per J evaluation (common random numbers across perturbations).
       episode_steps: step cap of those episodes.
-      hessian_sigma: σ of the zero-order H0 estimate (Prop. 2).
+      hessian_sigma: σ of the zero-order H0 estimate (Prop. 2, ``hessian="zero_order"``).
       hessian_samples: samples of that estimate (done once, at φ0).
       hessian_batch: samples evaluated at once (each simulates the whole bucket: memory scales with
         ``hessian_batch · bucket_envs · bucket_steps`` worlds).
@@ -58,9 +74,15 @@ class WR2LConfig:
     hessian_batch: int = 256
     bucket_envs: int = 64
     bucket_steps: int = 16
+    hessian: str = "gauss_newton"
+    state_scale: str = "raw"
+    perturbation: str = "isotropic"
 
     def __post_init__(self):
         _check(self.epsilon, "epsilon", lambda v: math.isfinite(v) and v >= 0, "a finite float >= 0")
+        for name, allowed in (("hessian", HESSIANS), ("state_scale", STATE_SCALES),
+                              ("perturbation", PERTURBATIONS)):
+            _check(getattr(self, name), name, lambda v, allowed=allowed: v in allowed, ", ".join(allowed))
         for name in ("sigma", "hessian_sigma"):
             _check(getattr(self, name), name, lambda v: math.isfinite(v) and v > 0, "a finite float > 0")
         for name in ("grad_samples", "hessian_samples"):
@@ -73,21 +95,25 @@ class WR2LConfig:
 
 @dataclasses.dataclass(frozen=True)
 class RandomizationConfig:
-    """The random systems of the sampling baselines (``algo="dr"`` and ``algo="epopt"``), redrawn at every outer
-    iteration.
+    """The random systems of the sampling baselines (``algo="dr"`` and ``algo="epopt"``), drawn per episode
+    (:mod:`wr2l_jax.train.randomization`).
 
     Attributes:
-      half_width: r > 0 of the uniform box ``[−r, r]^d`` around φ0 in normalised coordinates (0.5: every
-        parameter within ±50 % of φ0), clipped to the physical bounds.
+      half_width: r > 0 of the source distribution around φ0 in normalised coordinates (0.5: every parameter
+        within ±50 % of φ0), clipped to the physical bounds.
+      distribution: ``uniform`` on ``[−r, r]^d`` or ``truncated_normal`` (N(0, (r/2)²) truncated at ±r).
       fraction: EPOpt's CVaR fraction in (0, 1]: PPO trains on the worst ``ceil(fraction · candidates)``.
-      candidates: systems EPOpt draws and scores (each by ``WR2LConfig.episodes`` episodes of ``episode_steps``).
+      candidates: systems EPOpt draws and scores each outer iteration (each by ``WR2LConfig.episodes`` episodes of
+        ``episode_steps``).
     """
 
     half_width: float = 0.5
     fraction: float = 0.1
     candidates: int = 64
+    distribution: str = "uniform"
 
     def __post_init__(self):
+        _check(self.distribution, "distribution", lambda v: v in DISTRIBUTIONS, ", ".join(DISTRIBUTIONS))
         _check(self.half_width, "half_width", lambda v: isinstance(v, int | float) and math.isfinite(v) and v > 0,
                "a finite float > 0")
         _check(self.fraction, "fraction", lambda v: isinstance(v, int | float) and 0 < v <= 1, "a float in (0, 1]")
@@ -100,9 +126,10 @@ class TrainConfig:
 
     Attributes:
       env: task name (:data:`wr2l_jax.envs.TASK_NAMES`).
-      algo: ``wr2l``; or a baseline with the same PPO budget and seeds: ``ppo`` (PPO at φ0, no adversary), ``dr``
-        (domain randomisation: every PPO world under its own random φ) or ``epopt`` (PPO on the worst-scoring
-        fraction of random systems); see :mod:`wr2l_jax.train.randomization` and ``randomization``.
+      algo: a name in the algorithm table (:mod:`wr2l_jax.train.algorithms`): ``wr2l``; or a baseline with the same
+        PPO budget and seeds: ``ppo`` (PPO at φ0, no adversary), ``dr`` (domain randomisation: every episode under
+        its own random φ) or ``epopt`` (episodes under the worst-scoring fraction of random systems); see
+        :mod:`wr2l_jax.train.randomization` and ``randomization``.
       params: the parameters the adversary moves: a named set (``1d``, ``2d``, ``high``, ``all``) or names.
       phi0: reference values that differ from the model's (the paper: hopper/walker torso density 1750).
       profile: solver profile of the MJX tasks (ignored by ``cartpole``).
@@ -131,8 +158,7 @@ class TrainConfig:
     def __post_init__(self):
         if self.env not in TASK_NAMES:
             raise ValueError(f"env = {self.env!r}; allowed: {', '.join(TASK_NAMES)}")
-        if self.algo not in ALGOS:
-            raise ValueError(f"algo = {self.algo!r}; allowed: {', '.join(ALGOS)}")
+        algorithms.get(self.algo)  # raises for an unknown name, listing the table
         for name in ("outer_iterations", "ppo_iterations", "chunk"):
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
         if self.outer_iterations % self.chunk:
@@ -168,6 +194,12 @@ class TrainConfig:
         static = {k: tuple(v) if isinstance(v, list) else v for k, v in ppo["static"].items()}
         return cls(**data, params=params if isinstance(params, str) else tuple(params), randomization=randomization,
                    ppo=PPOConfig(PPOStatic(**static), PPOHyper(**ppo["hyper"])), wr2l=WR2LConfig(**wr2l))
+
+    def override(self, changes: Mapping[str, Any]) -> TrainConfig:
+        """This config with ``{dotted.path: value}`` changes (``{"wr2l.epsilon": 0.05,
+        "ppo.hyper.learning_rate": 1e-3, "phi0.torso.density": 1750}``); strings are parsed to the field's type
+        and every changed dataclass is validated again (:mod:`wr2l_jax.config_paths`)."""
+        return config_paths.override(self, changes)
 
     def dumps(self) -> str:
         return json.dumps(self.to_json(), indent=2, sort_keys=True)

@@ -23,8 +23,13 @@ def plot_run(rows: Sequence[dict], names: Sequence[str], phi0: Sequence[float], 
     axes[0].plot(steps, [r["episode_return"] for r in rows], label="training episodes", alpha=0.6)
     axes[0].set(title="return", xlabel="PPO env steps")
     axes[0].legend()
-    axes[1].plot(steps, [r["wasserstein"] for r in rows])
-    axes[1].set(title="W(φ) (second-order model)", xlabel="PPO env steps")
+    axes[1].plot(steps, [r["wasserstein_measured"] for r in rows], label="measured on the bucket")
+    axes[1].plot(steps, [r["wasserstein_model"] for r in rows], label="½ xᵀH0x (Phase I's model)", ls="--")
+    epsilons = {r.get("epsilon") for r in rows} - {None}
+    for eps in epsilons:
+        axes[1].axhline(eps, color="grey", lw=0.8, ls=":", label=f"ε = {eps:g}")
+    axes[1].set(title="W(φ) at the worst case", xlabel="PPO env steps")
+    axes[1].legend(fontsize=7)
     axes[2].plot(steps, [r["entropy"] for r in rows])
     axes[2].set(title="policy entropy", xlabel="PPO env steps")
     fig.tight_layout()
