@@ -3,18 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
 from collections.abc import Callable
 
-from wr2l_jax import sharding
+from wr2l_jax import compile_cache, sharding
+from wr2l_jax.ball_cli import add_ball
 from wr2l_jax.bench_cli import add_bench
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.eval_cli import add_eval
 from wr2l_jax.export_cli import add_export, add_play
-from wr2l_jax.train.config import ALGOS
+from wr2l_jax.train.algorithms import ALGORITHMS
 
 
 def _params_rows(task, set_name: str | None) -> list[dict]:
@@ -54,6 +54,19 @@ def _add_params(sub) -> None:
     p.set_defaults(func=cmd_params)
 
 
+def train_overrides(args: argparse.Namespace) -> dict:
+    """The config changes ``wr2l train``'s flags ask for, as dotted paths (``--set`` last, so it wins)."""
+    from wr2l_jax.config_paths import parse_assignments
+
+    flags = {"algo": args.algo, "seed": args.seed, "wr2l.epsilon": args.epsilon,
+             "randomization.half_width": args.randomize, "randomization.fraction": args.epopt_fraction,
+             "randomization.candidates": args.epopt_candidates}
+    changes = {k: v for k, v in flags.items() if v is not None}
+    if args.params:
+        changes["params"] = args.params if "," not in args.params else tuple(args.params.split(","))
+    return changes | parse_assignments(args.set)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     sharding.initialize_distributed()  # before anything touches a device
     import jax
@@ -67,16 +80,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         if name == "smoke":
             print("wr2l: no accelerator found: using the CPU-sized 'smoke' preset (--preset paper for the full run)",
                   file=sys.stderr)
-    overrides = {"algo": args.algo, "seed": args.seed}
-    sampling = {name: value for name, value in (("half_width", args.randomize), ("fraction", args.epopt_fraction),
-                                                 ("candidates", args.epopt_candidates)) if value is not None}
-    if args.params:
-        overrides["params"] = args.params if "," not in args.params else tuple(args.params.split(","))
-    config = preset(args.env, name, **overrides)
-    if sampling:
-        config = dataclasses.replace(config, randomization=dataclasses.replace(config.randomization, **sampling))
-    if args.epsilon is not None:
-        config = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, epsilon=args.epsilon))
+    config = preset(args.env, name).override(train_overrides(args))
     out = args.out or os.path.join("runs", f"{config.env}-{config.algo}-{name}-seed{config.seed}")
     try:
         summary = train_run(config, out, resume=args.resume, mesh=sharding.make_mesh(args.devices))
@@ -90,9 +94,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train WR2L (or a baseline) and write a run directory")
     p.add_argument("--env", required=True, choices=TASK_NAMES)
-    p.add_argument("--algo", default="wr2l", choices=ALGOS,
-                   help="wr2l; ppo: PPO at phi0; dr: domain randomisation (every PPO world at its own random phi); "
-                        "epopt: PPO on the worst-scoring fraction of random systems")
+    p.add_argument("--algo", default="wr2l", choices=list(ALGORITHMS),
+                   help="; ".join(f"{a.name}: {a.description}" for a in ALGORITHMS.values()))
     p.add_argument("--preset", default=None, choices=("paper", "smoke"),
                    help="default: paper with an accelerator, smoke (CPU-sized, minutes) without")
     p.add_argument("--epsilon", type=float, default=None, help="radius of the Wasserstein ball")
@@ -103,7 +106,10 @@ def _add_train(sub) -> None:
                    help="epopt: the worst fraction of the candidates PPO trains on (default 0.1)")
     p.add_argument("--epopt-candidates", type=int, default=None,
                    help="epopt: random systems scored per outer iteration (default 64)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=None, help="run seed (default the preset's, 0)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="any config field by dotted path, repeatable: --set wr2l.hessian=zero_order "
+                        "--set ppo.hyper.learning_rate=1e-3 --set phi0.torso.density=1500")
     p.add_argument("--out", default=None, help="run directory (default runs/ENV-ALGO-PRESET-seedS)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     sharding.add_devices_option(p)
@@ -111,11 +117,14 @@ def _add_train(sub) -> None:
 
 
 # Each entry adds one subcommand to the parser.
-COMMANDS: list[Callable] = [_add_params, _add_train, add_eval, add_bench, add_export, add_play]
+COMMANDS: list[Callable] = [_add_params, _add_train, add_eval, add_bench, add_ball, add_export, add_play]
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wr2l", description="Wasserstein Robust RL on JAX + MuJoCo MJX")
+    parser.add_argument("--compile-cache", metavar="DIR", default=None,
+                        help=f"persistent compilation cache (default ${compile_cache.ENV} or ~/.cache/wr2l_jax/xla)")
+    parser.add_argument("--no-compile-cache", action="store_true", help="compile every program afresh")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:
         add(sub)
@@ -124,6 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if not args.no_compile_cache:
+        compile_cache.enable(args.compile_cache)
     try:
         return args.func(args)
     except ValueError as err:

@@ -16,10 +16,13 @@ iteration ``i`` draws from ``fold_in(key, i)``, a resumed run ends exactly where
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
+import sys
 import time
+import warnings
 from typing import Any
 
 import jax
@@ -30,6 +33,7 @@ from jax.sharding import Mesh
 from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
+from wr2l_jax.ball_reach import ball_reach, reach_sentence
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.plots import plot_run
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
@@ -55,7 +59,8 @@ def _host(metrics: dict) -> list[dict[str, Any]]:
 
 def _check_finite(state: TrainerState, rows: list[dict]) -> None:
     for row in rows:
-        for k in ("return_nominal", "wasserstein", "phi_distance", "entropy", "policy_loss", "value_loss"):
+        for k in ("return_nominal", "wasserstein_model", "wasserstein_measured", "phi_distance", "entropy",
+                  "policy_loss", "value_loss"):
             if not np.all(np.isfinite(row[k])):
                 raise NonFiniteError(f"outer iteration {row['outer']}: {k} = {row[k]} is not finite")
     for path, leaf in jax.tree_util.tree_leaves_with_path(state.ppo.params):
@@ -134,80 +139,189 @@ def _write_tensorboard(writer: SummaryWriter, rows: list[dict], names) -> None:
     writer.flush()
 
 
+def _say(progress: bool, message: str) -> None:
+    if progress:
+        tqdm.write(f"[wr2l {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr)
+
+
+def _shape_config(config: TrainConfig) -> TrainConfig:
+    """What must agree for runs to share one compiled program: everything but the seed and ε (traced)."""
+    return dataclasses.replace(config, seed=0, wr2l=dataclasses.replace(config.wr2l, epsilon=0.0))
+
+
+def _open_runs(configs: list[TrainConfig], out_dirs: list[str], resume: bool) -> tuple[list[RunDir], list]:
+    """The run directories, their configs (``resume`` reads them back) and a check that they share a program."""
+    if len(configs) != len(out_dirs) or not configs:
+        raise ValueError(f"{len(configs)} configs for {len(out_dirs)} run directories; allowed: one config per run")
+    runs, loaded = [RunDir(d) for d in out_dirs], []
+    for run, config in zip(runs, configs, strict=True):
+        path = run.file("config.json")
+        if resume:
+            if not os.path.exists(path):
+                raise ValueError(f"--resume: no config.json in {run.path}; start the run without --resume")
+            with open(path) as f:
+                config = TrainConfig.from_json(json.load(f))
+        elif run.checkpoints.latest_step() is not None:
+            raise ValueError(f"{run.path} already holds a run; pass --resume to continue it or choose another --out")
+        else:
+            with open(path, "w") as f:
+                f.write(config.dumps())
+        loaded.append(config)
+    if any(_shape_config(c) != _shape_config(loaded[0]) for c in loaded):
+        raise ValueError("runs trained together must differ only in seed and wr2l.epsilon; allowed: one "
+                         "configuration apart from those (train the others separately)")
+    return runs, loaded
+
+
+def _stack(states: list) -> Any:
+    return states[0] if len(states) == 1 else jax.tree.map(lambda *leaves: jnp.stack(leaves), *states)
+
+
+def _unstack(state: Any, n: int) -> list:
+    return [state] if n == 1 else [jax.tree.map(lambda leaf, i=i: leaf[i], state) for i in range(n)]
+
+
+def _report_balls(trainer: Trainer, states: list, runs: list[RunDir], progress: bool) -> None:
+    """Print, per run of an algorithm with a ball, what its ε reaches in parameter units."""
+    if not trainer.algorithm.uses_ball:
+        return
+    names = trainer.parameterization.names
+    units = [trainer.task.param_spec.entry(n).unit for n in names]
+    for run, state in zip(runs, states, strict=True):
+        eps = float(state.epsilon)
+        reach = ball_reach(jax.device_get(state.ball), trainer.coords, eps)
+        _say(progress, f"{os.path.basename(run.path)}: {reach_sentence(reach, names, units, eps)}")
+
+
+def _warn_outside_ball(rows: list[dict], run: RunDir, warned: set, progress: bool) -> None:
+    """Warn once per run when the measured W at the worst case exceeds 2ε: the second-order model is off there."""
+    for row in rows:
+        eps, measured = row["epsilon"], row["wasserstein_measured"]
+        if eps > 0 and measured > 2 * eps and run.path not in warned:
+            warned.add(run.path)
+            message = (f"{os.path.basename(run.path)}, outer iteration {row['outer']}: the measured W at the worst "
+                       f"case is {measured:.3g} = {measured / eps:.1f}× ε = {eps:g}; the second-order model "
+                       f"½xᵀH0x that bounds Phase I underestimates W there (a smaller ε keeps them closer)")
+            _say(True, f"warning: {message}") if progress else warnings.warn(message, stacklevel=2)
+
+
 def train_run(config: TrainConfig, out_dir: str, *, resume: bool = False, progress: bool = True,
               mesh: Mesh | None = None) -> dict:
     """Train ``config`` into ``out_dir`` (or continue it with ``resume``), its batches split over ``mesh``
     (:func:`wr2l_jax.sharding.make_mesh`; a resumed run may use another); returns the summary."""
-    run = RunDir(out_dir)
-    config_path = run.file("config.json")
-    if resume:
-        if not os.path.exists(config_path):
-            raise ValueError(f"--resume: no config.json in {run.path}; start the run without --resume")
-        with open(config_path) as f:
-            config = TrainConfig.from_json(json.load(f))
-    else:
-        if run.checkpoints.latest_step() is not None:
-            raise ValueError(f"{run.path} already holds a run; pass --resume to continue it or choose another --out")
-        with open(config_path, "w") as f:
-            f.write(config.dumps())
+    return train_runs([config], [out_dir], resume=resume, progress=progress, mesh=mesh)[0]
+
+
+def train_runs(configs: list[TrainConfig], out_dirs: list[str], *, resume: bool = False, progress: bool = True,
+               mesh: Mesh | None = None) -> list[dict]:
+    """Train runs that differ only in seed and ε as ONE vmapped program (one compile; on a GPU, one batch of
+    work), each into its own run directory, exactly as :func:`train_run` would train it alone (same files, same
+    numbers up to float reassociation); returns their summaries. ``resume`` continues runs whose last
+    checkpoints are at the same outer iteration."""
+    runs, configs = _open_runs(list(configs), list(out_dirs), resume)
+    n, config = len(runs), configs[0]
+    if n > 1 and mesh is not None and mesh.size > 1:
+        raise ValueError(f"{n} runs trained together on a mesh of {mesh.size} devices; allowed: one run per "
+                         f"program when splitting over devices, or one device for runs trained together")
     trainer = make_train(config, mesh)
-    chunk_fn = jax.jit(trainer.train_chunk)
+    vectorize = (lambda f: f) if n == 1 else jax.vmap
+    keys = _stack([jax.random.PRNGKey(c.seed) for c in configs])
+    epsilons = _stack([jnp.asarray(c.wr2l.epsilon, jnp.float32) for c in configs])
     t_start = time.perf_counter()
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(config.seed))
-    rows: list[dict] = []
-    if resume and run.checkpoints.latest_step() is not None:
-        step = run.checkpoints.latest_step()
-        state = trainer.place(restore_checkpoint(run.path, state, step))
-        rows = run.keep_metrics_until(int(state.outer))
+    _say(progress, f"{config.algo} {config.env}: {n} run(s); collecting the bucket"
+                   f"{' and estimating H0 (' + config.wr2l.hessian + ')' if trainer.algorithm.uses_ball else ''}, "
+                   f"resetting {config.ppo.static.num_envs} worlds")
+    state = jax.block_until_ready(jax.jit(vectorize(trainer.init))(keys, epsilons))
+    _say(progress, f"initialised in {time.perf_counter() - t_start:.1f} s")
+    rows: list[list[dict]] = [[] for _ in runs]
+    steps = {run.checkpoints.latest_step() for run in runs}
+    if resume and steps != {None}:
+        if len(steps) > 1:
+            raise ValueError(f"--resume: the runs' last checkpoints are at different outer iterations {sorted(steps)};"
+                             " allowed: runs resumed together from the same one (resume the others separately)")
+        (step,) = steps
+        template = _unstack(state, n)
+        state = _stack([trainer.place(restore_checkpoint(run.path, t)) for run, t in zip(runs, template,
+                                                                                         strict=True)])
+        rows = [run.keep_metrics_until(int(step)) for run in runs]
     elif not resume:
-        run.keep_metrics_until(0)
+        for run in runs:
+            run.keep_metrics_until(0)
+    _report_balls(trainer, _unstack(state, n), runs, progress)
+    _say(progress, f"compiling the training chunk ({config.chunk} outer iteration(s) per call)")
     compile_start = time.perf_counter()
-    chunk_fn = chunk_fn.lower(state).compile()
+    chunk_fn = jax.jit(vectorize(trainer.train_chunk)).lower(state).compile()
     compile_s = time.perf_counter() - compile_start
-    writer = SummaryWriter(run.file("tb"))
+    _say(progress, f"compiled in {compile_s:.1f} s")
+    writers = [SummaryWriter(run.file("tb")) for run in runs]
     names = trainer.parameterization.names
     total = config.outer_iterations
-    bar = tqdm(total=total, initial=int(state.outer), disable=not progress, unit="outer",
-               desc=f"{config.algo} {config.env}")
-    wall_train = 0.0
+    outer = lambda s: int(np.asarray(s.outer).reshape(-1)[0])  # noqa: E731
+    bar = tqdm(total=total, initial=outer(state), disable=not progress, unit="outer",
+               desc=f"{config.algo} {config.env}" + (f" ×{n}" if n > 1 else ""))
+    wall_train, warned = 0.0, set()
     try:
-        while int(state.outer) < total:
+        while outer(state) < total:
             t0 = time.perf_counter()
             new_state, metrics = chunk_fn(state)
-            chunk_rows = _host(metrics)
+            per_run = [_host(m) for m in _unstack(metrics, n)]
             elapsed = time.perf_counter() - t0
             wall_train += elapsed
-            _check_finite(new_state, chunk_rows)
-            for r in chunk_rows:
-                r["wall_s"] = elapsed / len(chunk_rows)
-                simulated = config.env_steps_per_outer + r.get("adversary_env_steps", 0) + trainer.eval_env_steps
-                r["env_steps_per_s"] = config.env_steps_per_outer / r["wall_s"]
-                r["simulated_steps_per_s"] = simulated / r["wall_s"]
+            for run, s, chunk_rows in zip(runs, _unstack(new_state, n), per_run, strict=True):
+                try:
+                    _check_finite(s, chunk_rows)
+                except NonFiniteError as err:
+                    raise NonFiniteError(f"{run.path}: {err}") from None
             state = new_state
-            run.append_metrics(chunk_rows)
-            run.checkpoints.save(int(state.outer), args=ocp.args.StandardSave(_leaves_to_save(state)))
-            run.checkpoints.wait_until_finished()
-            _write_tensorboard(writer, chunk_rows, names)
-            rows += chunk_rows
-            last = chunk_rows[-1]
+            for i, (run, s, chunk_rows) in enumerate(zip(runs, _unstack(state, n), per_run, strict=True)):
+                for r in chunk_rows:
+                    r["wall_s"] = elapsed / len(chunk_rows)
+                    simulated = config.env_steps_per_outer + r.get("adversary_env_steps", 0) + trainer.eval_env_steps
+                    r["env_steps_per_s"] = n * config.env_steps_per_outer / r["wall_s"]
+                    r["simulated_steps_per_s"] = n * simulated / r["wall_s"]
+                run.append_metrics(chunk_rows)
+                run.checkpoints.save(int(s.outer), args=ocp.args.StandardSave(_leaves_to_save(s)))
+                run.checkpoints.wait_until_finished()
+                _write_tensorboard(writers[i], chunk_rows, names)
+                _warn_outside_ball(chunk_rows, run, warned, progress)
+                rows[i] += chunk_rows
+            last = per_run[0][-1]
             bar.set_postfix(R0=f"{last['return_nominal']:.1f}", Rworst=f"{last['return_worst']:.1f}",
-                            W=f"{last['wasserstein']:.3g}", dphi=f"{last['phi_distance']:.3g}",
+                            W=f"{last['wasserstein_measured']:.3g}", dphi=f"{last['phi_distance']:.3g}",
                             H=f"{last['entropy']:.2f}", sps=f"{last['env_steps_per_s']:.3g}")
-            bar.update(len(chunk_rows))
+            bar.update(len(per_run[0]))
     finally:
         bar.close()
-        writer.close()
-    summary = _summary(config, trainer, state, rows, wall_train, compile_s, time.perf_counter() - t_start)
-    with open(run.file("summary.json"), "w") as f:
-        json.dump(summary, f, indent=2)
-    plot_run(rows, names, np.asarray(trainer.coords.reference), run.path)
-    return summary
+        for writer in writers:
+            writer.close()
+    wall = time.perf_counter() - t_start
+    summaries = []
+    for run, c, s, run_rows in zip(runs, configs, _unstack(state, n), rows, strict=True):
+        summary = {**_summary(c, trainer, s, run_rows, wall_train, compile_s, wall), "trained_together": n}
+        with open(run.file("summary.json"), "w") as f:
+            json.dump(summary, f, indent=2)
+        plot_run(run_rows, names, np.asarray(trainer.coords.reference), run.path)
+        summaries.append(summary)
+    return summaries
+
+
+def _ball_summary(trainer: Trainer, state: TrainerState) -> dict | None:
+    """What the run's ball reaches per parameter (alone and anywhere, physical units); None without a ball."""
+    if not trainer.algorithm.uses_ball:
+        return None
+    reach = ball_reach(jax.device_get(state.ball), trainer.coords, float(state.epsilon))
+    return {name: {"alone": [reach.alone_low[i], reach.alone_high[i]],
+                   "anywhere": [reach.anywhere_low[i], reach.anywhere_high[i]]}
+            for i, name in enumerate(trainer.parameterization.names)}
 
 
 def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, wall_train, compile_s, wall) -> dict:
     last = rows[-1] if rows else {}
     phi = np.asarray(trainer.coords.to_physical(state.x)).tolist()
     return {
+        "ball_reach": _ball_summary(trainer, state),
+        "h0_eigenvalues": np.linalg.eigvalsh(np.asarray(state.ball.hessian)).tolist()
+        if trainer.algorithm.uses_ball else None,
         "env": config.env,
         "algo": config.algo,
         "epsilon": float(state.epsilon),
@@ -217,7 +331,8 @@ def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, w
         "worst_case_phi": dict(zip(trainer.parameterization.names, phi, strict=True)),
         "phi0": dict(zip(trainer.parameterization.names, np.asarray(trainer.coords.reference).tolist(),
                          strict=True)),
-        "wasserstein": last.get("wasserstein"),
+        "wasserstein_model": last.get("wasserstein_model"),
+        "wasserstein_measured": last.get("wasserstein_measured"),
         "env_steps": int(state.ppo.env_steps),
         "wall_clock_train_s": wall_train,
         "compile_s": compile_s,

@@ -1,0 +1,63 @@
+"""What a Wasserstein ball reaches in parameter units, so a user picks ε by what it allows.
+
+For the ball ``½ xᵀH0x ≤ ε`` in normalised coordinates (:mod:`wr2l_jax.coords`), coordinate ``i`` reaches
+
+- ``alone``: ``x_i = ±√(2ε / H0_ii)`` with every other parameter at φ0 (the ball's cut through that axis);
+- ``anywhere``: ``x_i = ±√(2ε (H0⁻¹)_ii)``, its extreme over the whole ellipsoid (the others moving too);
+
+each mapped to physical units and clipped to the physical bounds. For one parameter the two agree.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+
+from wr2l_jax.adversary import WassersteinBall
+from wr2l_jax.coords import Coords
+
+
+class Reach(NamedTuple):
+    """Per parameter, physical ``[d]`` arrays: ``reference`` (φ0), ``alone_low``/``alone_high`` and
+    ``anywhere_low``/``anywhere_high`` (see the module doc)."""
+
+    reference: np.ndarray
+    alone_low: np.ndarray
+    alone_high: np.ndarray
+    anywhere_low: np.ndarray
+    anywhere_high: np.ndarray
+
+
+def ball_reach(ball: WassersteinBall, coords: Coords, epsilon: float) -> Reach:
+    """The reach of the ball of radius ``epsilon`` around ``ball.center`` in every coordinate."""
+    alone = jnp.sqrt(2.0 * epsilon / jnp.diag(ball.hessian))
+    anywhere = jnp.sqrt(2.0 * epsilon * jnp.diag(ball.hessian_inv))
+
+    def physical(offset):
+        return np.asarray(coords.to_physical(jnp.clip(ball.center + offset, ball.low, ball.high)), np.float64)
+
+    return Reach(reference=np.asarray(coords.to_physical(ball.center), np.float64),
+                 alone_low=physical(-alone), alone_high=physical(alone),
+                 anywhere_low=physical(-anywhere), anywhere_high=physical(anywhere))
+
+
+def format_reach(reach: Reach, names: Sequence[str], units: Sequence[str], epsilon: float) -> str:
+    """A text table: one row per parameter, what ε reaches alone and anywhere in the ball."""
+    header = ("parameter", "φ0", f"ε = {epsilon:g}: alone", "anywhere in the ball", "unit")
+    rows = [header] + [
+        (name, f"{reach.reference[i]:.4g}", f"{reach.alone_low[i]:.4g} – {reach.alone_high[i]:.4g}",
+         f"{reach.anywhere_low[i]:.4g} – {reach.anywhere_high[i]:.4g}", units[i])
+        for i, name in enumerate(names)
+    ]
+    widths = [max(len(r[c]) for r in rows) for c in range(len(header))]
+    return "\n".join("  ".join(r[c].ljust(widths[c]) for c in range(len(header))).rstrip() for r in rows)
+
+
+def reach_sentence(reach: Reach, names: Sequence[str], units: Sequence[str], epsilon: float) -> str:
+    """One line, e.g. ``ε = 0.01 reaches pole.length 0.53–0.67 m``, the others at φ0."""
+    parts = [f"{n} {reach.alone_low[i]:.4g}–{reach.alone_high[i]:.4g} {units[i]}" for i, n in enumerate(names)]
+    return f"ε = {epsilon:g} reaches " + "; ".join(parts) + (" (each alone, the others at φ0)" if len(names) > 1
+                                                             else "")
