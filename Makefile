@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 ENV ?= hopper
 ARGS ?=
 
-.PHONY: install test train bench lint clean
+.PHONY: install test train bench campaign lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ train: $(STAMP)
 
 bench: $(STAMP)
 	JAX_DEFAULT_MATMUL_PRECISION=highest $(VENV)/bin/wr2l bench $(ARGS)
+
+campaign: $(STAMP)
+	$(PY) experiments/campaign.py $(STAGES) --resume $(ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check wr2l_jax tests experiments

@@ -20,15 +20,15 @@ import os
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 
+from wr2l_jax import compile_cache
 from wr2l_jax.evaluation.core import summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, algo_label, evaluate_runs, load_run
 from wr2l_jax.train.config import preset
-from wr2l_jax.train.run import train_run
+from wr2l_jax.train.run import train_runs
 
 BASELINES = ("ppo", "dr", "epopt")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -77,6 +77,7 @@ class Setup:
 
 def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
     """Resolve defaults; smoke output never lands in ``docs/results`` unless ``--out`` says so."""
+    compile_cache.enable()
     n = args.seeds if args.seeds is not None else (3 if args.preset == "paper" else smoke_seeds)
     if n < 1:
         raise SystemExit(f"--seeds = {n}; allowed: an integer >= 1")
@@ -89,30 +90,49 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
     return Setup(args.preset, tuple(range(n)), runs, out, EVAL_SIZES[args.preset], tuple(args.baselines))
 
 
-def ensure_run(s: Setup, env: str, algo: str, seed: int, **overrides) -> str:
-    """The run directory of one (env, algo, seed, overrides) under ``s.runs``; trained unless already finished."""
-    config = preset(env, s.preset, algo=algo, seed=seed, **overrides)
+def run_path(s: Setup, config) -> str:
+    """Where the run of ``config`` lives under ``s.runs`` (its name says env, set, algorithm, setting, seed)."""
     params = config.params if isinstance(config.params, str) else "-".join(config.params)
     r = config.randomization
     detail = {"wr2l": f"-eps{config.wr2l.epsilon:g}", "dr": f"-r{r.half_width:g}",
-              "epopt": f"-r{r.half_width:g}-f{r.fraction:g}"}.get(algo, "")
-    path = os.path.join(s.runs, f"{env}-{params}-{algo}{detail}-{s.preset}-seed{seed}")
-    if not os.path.exists(os.path.join(path, "summary.json")):
-        print(f"training {os.path.basename(path)}", file=sys.stderr)
-        train_run(config, path, resume=os.path.exists(os.path.join(path, "config.json")))
-    return path
+              "epopt": f"-r{r.half_width:g}-f{r.fraction:g}"}.get(config.algo, "")
+    return os.path.join(s.runs, f"{config.env}-{params}-{config.algo}{detail}-{s.preset}-seed{config.seed}")
+
+
+def ensure_runs(s: Setup, env: str, algo: str, seeds: Sequence[int], epsilons: Sequence[float | None] = (None,),
+                **overrides) -> dict[float | None, list[str]]:
+    """The run directories of ``algo`` for every (ε, seed), ``{ε: [path per seed]}``; the missing ones are trained
+    together as one vmapped program (:func:`wr2l_jax.train.run.train_runs`: they differ only in seed and ε).
+    ``ε = None`` keeps the preset's. A run directory that holds ``summary.json`` is reused."""
+    base = preset(env, s.preset, algo=algo, **overrides)
+    configs = {(eps, seed): dataclasses.replace(
+        base, seed=seed, wr2l=base.wr2l if eps is None else dataclasses.replace(base.wr2l, epsilon=eps))
+        for eps in epsilons for seed in seeds}
+    paths = {k: run_path(s, c) for k, c in configs.items()}
+    missing = [k for k, p in paths.items() if not os.path.exists(os.path.join(p, "summary.json"))]
+    started = [os.path.exists(os.path.join(paths[k], "config.json")) for k in missing]
+    if all(started) or not any(started):
+        groups = [missing] if missing else []
+    else:  # some were started by an earlier call and some not: they cannot resume as one group
+        groups = [[k] for k in missing]
+    for group in groups:
+        resume = os.path.exists(os.path.join(paths[group[0]], "config.json"))
+        print(f"training {len(group)} run(s) together: {', '.join(os.path.basename(paths[k]) for k in group)}",
+              file=sys.stderr)
+        train_runs([configs[k] for k in group], [paths[k] for k in group], resume=resume)
+    return {eps: [paths[(eps, seed)] for seed in seeds] for eps in epsilons}
 
 
 def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
-    """The run directories of the chosen baselines (label -> one per seed); DR randomises ``params``."""
-    return {algo_label(preset(env, s.preset, algo=b)): [ensure_run(s, env, b, seed, params=params) for seed in s.seeds]
+    """The run directories of the chosen baselines (label -> one per seed, seeds trained together); DR
+    randomises ``params``."""
+    return {algo_label(preset(env, s.preset, algo=b)): ensure_runs(s, env, b, s.seeds, params=params)[None]
             for b in s.baselines}
 
 
-def with_epsilon(env: str, preset_name: str, epsilon: float) -> dict[str, Any]:
-    """The override that sets ε of a preset."""
-    wr2l = preset(env, preset_name).wr2l
-    return {"wr2l": dataclasses.replace(wr2l, epsilon=epsilon)}
+def wr2l_label(env: str, preset_name: str, epsilon: float | None) -> str:
+    """``wr2l ε = E`` with the preset's ε where ``epsilon`` is None."""
+    return f"wr2l ε = {preset(env, preset_name).wr2l.epsilon if epsilon is None else epsilon:g}"
 
 
 def evaluate_groups(

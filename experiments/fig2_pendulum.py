@@ -17,12 +17,12 @@ import os
 
 from common import (
     baseline_groups,
-    ensure_run,
+    ensure_runs,
     evaluate_and_plot,
     parser,
     setup,
     table_rows,
-    with_epsilon,
+    wr2l_label,
     write_markdown,
 )
 
@@ -34,16 +34,12 @@ def main() -> None:
     p.add_argument("--env", choices=("cartpole", "inverted_pendulum"), default=None,
                    help="default inverted_pendulum for paper, cartpole for smoke")
     p.add_argument("--epsilons", nargs="+", type=float, default=None,
-                   help="ε of WR²L, one group each (default: the preset's)")
+                   help="ε of WR²L, one group each, all trained as one vmapped program (default: the preset's)")
     args = p.parse_args()
     s = setup(args, smoke_seeds=2)
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
-    if args.epsilons:
-        groups = {f"wr2l ε = {eps:g}": [ensure_run(s, env, "wr2l", seed, params="1d",
-                                                   **with_epsilon(env, s.preset, eps)) for seed in s.seeds]
-                  for eps in args.epsilons}
-    else:
-        groups = {"wr2l": [ensure_run(s, env, "wr2l", seed, params="1d") for seed in s.seeds]}
+    runs = ensure_runs(s, env, "wr2l", s.seeds, args.epsilons or [None], params="1d")
+    groups = {wr2l_label(env, s.preset, eps): paths for eps, paths in runs.items()}
     groups |= baseline_groups(s, env, "1d")
     sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
     png = f"fig2_{env}_pole_length.png"

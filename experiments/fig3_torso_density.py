@@ -12,7 +12,16 @@ from __future__ import annotations
 
 import os
 
-from common import baseline_groups, ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
+from common import (
+    baseline_groups,
+    ensure_runs,
+    evaluate_and_plot,
+    parser,
+    setup,
+    table_rows,
+    wr2l_label,
+    write_markdown,
+)
 
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
@@ -28,7 +37,7 @@ def main() -> None:
     sweep = Sweep("torso.density", 500.0, 3000.0, s.size.points)
     sections = []
     for env in envs:
-        groups = {"wr2l": [ensure_run(s, env, "wr2l", seed, params="1d") for seed in s.seeds],
+        groups = {wr2l_label(env, s.preset, None): ensure_runs(s, env, "wr2l", s.seeds, params="1d")[None],
                   **baseline_groups(s, env, "1d")}
         png = f"fig3_{env}_torso_density.png"
         results = evaluate_and_plot(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png,

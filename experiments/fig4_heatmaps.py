@@ -17,12 +17,12 @@ import os
 
 from common import (
     baseline_groups,
-    ensure_run,
+    ensure_runs,
     evaluate_and_plot,
     parser,
     setup,
     table_rows,
-    with_epsilon,
+    wr2l_label,
     write_markdown,
 )
 
@@ -56,9 +56,8 @@ def main() -> None:
     for env in envs:
         epsilons = args.epsilons or (PAPER_EPSILONS[env] if s.preset == "paper" else PAPER_EPSILONS[env][:1])
         groups = baseline_groups(s, env, "2d")
-        for eps in epsilons:
-            groups[f"wr2l ε = {eps:g}"] = [ensure_run(s, env, "wr2l", seed, params="2d",
-                                                      **with_epsilon(env, s.preset, eps)) for seed in s.seeds]
+        for eps, paths in ensure_runs(s, env, "wr2l", s.seeds, epsilons, params="2d").items():
+            groups[wr2l_label(env, s.preset, eps)] = paths
         name = f"fig4_{env}_density_friction.png"
         results = evaluate_and_plot(groups, _systems(s.size.points), s, name,
                                     f"{env}: torso density × ground friction")

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import os
 
-from common import baseline_groups, ensure_run, evaluate_and_plot, parser, setup, table_rows, write_markdown
+from common import baseline_groups, ensure_runs, evaluate_and_plot, parser, setup, table_rows, write_markdown
 
 from wr2l_jax.evaluation.systems import random_systems
 
@@ -35,8 +35,8 @@ def main() -> None:
     sections = []
     for env in envs:
         groups = {
-            "wr2l train 2d": [ensure_run(s, env, "wr2l", seed, params="2d") for seed in s.seeds],
-            "wr2l train high": [ensure_run(s, env, "wr2l", seed, params="high") for seed in s.seeds],
+            "wr2l train 2d": ensure_runs(s, env, "wr2l", s.seeds, params="2d")[None],
+            "wr2l train high": ensure_runs(s, env, "wr2l", s.seeds, params="high")[None],
             # The sampling baselines draw from the set the test varies, the setting the paper argues about.
             **baseline_groups(s, env, "high"),
         }

@@ -14,4 +14,7 @@ def test_api_examples_run():
     namespace: dict = {}
     for i, block in enumerate(blocks):
         exec(compile(block, f"{DOC.name}[block {i}]", "exec"), namespace)
-    assert namespace["sweep"]["wasserstein"].shape[0] == 2
+    assert namespace["sweep"]["wasserstein_model"].shape[0] == 2
+    assert namespace["by_seed"]["return_nominal"].shape[0] == namespace["by_lr"]["entropy"].shape[0] == 3
+    # The injected algorithm trained its worlds where it said (pole length 1.1 m, +10 %).
+    assert abs(float(namespace["custom_metrics"]["phi"][-1][0]) - 1.1) < 1e-5

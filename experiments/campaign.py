@@ -1,0 +1,209 @@
+"""The GPU campaign: named stages, each one device command of at most ~9 minutes, resumable across calls.
+
+    python experiments/campaign.py --list
+    python experiments/campaign.py bench ppo-hopper --deadline-s 540 --archive $OUT/campaign.tar.gz
+    python experiments/campaign.py bench --resume            # skips stages whose stage.json says "done"
+    make campaign STAGES="bench ppo-hopper"
+
+Every stage runs as its own subprocess (so a stage that hangs or runs long is killed at its time limit and the
+next still runs) and writes into ``campaign/<stage>/``: its results, ``log.txt`` (stdout and stderr) and
+``stage.json`` (status ``done`` / ``failed`` / ``timeout``, exit code, wall-clock, device, command). A stage that
+is not done is run again by the next call. ``--archive`` packs the small results of the stages run (JSON,
+Markdown, PNG, logs; no checkpoints or TensorBoard files) into ONE ``.tar.gz``, the form the device machine returns
+best; unpack it at the repository root (``tar xzf campaign.tar.gz``) and commit ``campaign/`` to carry the
+results (and which stages are done) into the next session.
+
+The stages and their budgets are in :data:`STAGES`; ``docs/benchmarks.md`` records what each one measured and the
+device discipline: ask the device's ``status`` first, one call per stage group, never retry in a loop.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import time
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.join(REPO, "campaign")
+KEEP_SUFFIXES = (".json", ".jsonl", ".md", ".png", ".csv", ".txt")
+SKIP_DIRS = ("checkpoints", "tb")
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """One device command's worth of work.
+
+    Attributes:
+      name: the stage's name on the command line and its directory under ``campaign/``.
+      commands: argument lists run in order with ``{out}`` replaced by the stage directory; ``python`` is this
+        interpreter.
+      timeout_s: the stage's wall-clock limit (compile included); the campaign's ``--deadline-s`` may cut it.
+      what: one line for ``--list``.
+    """
+
+    name: str
+    commands: tuple[tuple[str, ...], ...]
+    timeout_s: float
+    what: str
+
+
+def _ppo_stage(task: str, max_train_s: int) -> Stage:
+    return Stage(
+        f"ppo-{task}",
+        (("python", "experiments/ppo_learning.py", "--tasks", task, "--seeds", "0", "1", "2", "--budget",
+          "60000000", "--chunks", "30", "--max-train-s", str(max_train_s), "--out", "{out}"),),
+        timeout_s=max_train_s + 200,
+        what=f"PPO at φ0 on {task}, 3 seeds vmapped in one program, {max_train_s} s of training, curves",
+    )
+
+
+STAGES: dict[str, Stage] = {s.name: s for s in (
+    Stage("bench",
+          (("wr2l", "bench", "--env", "hopper", "--out", "{out}"),),
+          timeout_s=300,
+          what="wr2l bench on hopper: raw MJX ceiling, WR2L training and evaluation throughput, CPU pipeline"),
+    Stage("bench-envs",
+          (("python", "experiments/bench_envs.py", "--throughput-only", "--tasks", "hopper", "walker2d",
+            "halfcheetah", "--profiles", "gym", "fast", "--out", "{out}"),),
+          timeout_s=360,
+          what="MJX env-steps/s at 1,024 / 4,096 / 16,384 worlds, shared vs per-world φ, gym vs fast profile"),
+    Stage("h0",
+          (("python", "experiments/h0_compare.py", "--out", "{out}"),),
+          timeout_s=420,
+          what="H0 exact Gauss-Newton vs zero-order (4,096 samples) on every task's 1d / 2d / high set"),
+    _ppo_stage("hopper", 180),
+    _ppo_stage("walker2d", 180),
+    _ppo_stage("halfcheetah", 180),
+    Stage("fig3",
+          (("python", "experiments/fig3_torso_density.py", "--preset", "paper", "--envs", "hopper",
+            "--runs", "{out}/runs", "--out", "{out}"),),
+          timeout_s=540,
+          what="Fig. 3 hopper: WR2L, PPO, DR, EPOpt on torso density, 3 seeds, then the 1D sweep"),
+    Stage("fig4",
+          (("python", "experiments/fig4_heatmaps.py", "--preset", "paper", "--envs", "hopper",
+            "--runs", "{out}/runs", "--out", "{out}"),),
+          timeout_s=540,
+          what="Fig. 4 hopper: torso density x friction heat maps"),
+    Stage("fig5",
+          (("python", "experiments/fig5_random_systems.py", "--preset", "paper", "--envs", "hopper",
+            "--runs", "{out}/runs", "--out", "{out}"),),
+          timeout_s=540,
+          what="Fig. 5 hopper: 1,000 random high-D systems"),
+)}
+
+
+def _resolve(command: tuple[str, ...], out: str) -> list[str]:
+    words = [w.replace("{out}", out) for w in command]
+    if words[0] == "python":
+        return [sys.executable, *words[1:]]
+    if words[0] == "wr2l":
+        return [sys.executable, "-m", "wr2l_jax.cli", *words[1:]]
+    return words
+
+
+def _device() -> str:
+    """The accelerator's name as ``nvidia-smi`` reports it, or ``cpu`` (asked without starting JAX here)."""
+    try:
+        out = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True,
+                             text=True, timeout=30)
+        return out.stdout.strip().splitlines()[0] if out.returncode == 0 and out.stdout.strip() else "cpu"
+    except (OSError, subprocess.TimeoutExpired):
+        return "cpu"
+
+
+def stage_status(name: str, root: str = ROOT) -> str | None:
+    path = os.path.join(root, name, "stage.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as f:
+        return json.load(f).get("status")
+
+
+def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
+    """Run ``stage``'s commands in order within ``limit_s`` seconds; write and return its ``stage.json``."""
+    out = os.path.join(root, stage.name)
+    os.makedirs(out, exist_ok=True)
+    record = {"stage": stage.name, "device": device, "started": datetime.datetime.now().isoformat(timespec="seconds"),
+              "commands": [], "status": "done", "limit_s": limit_s}
+    t_stage = time.perf_counter()
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "JAX_DEFAULT_MATMUL_PRECISION": "highest"}
+    with open(os.path.join(out, "log.txt"), "a") as log:
+        for command in stage.commands:
+            words = _resolve(command, out)
+            left = limit_s - (time.perf_counter() - t_stage)
+            t0 = time.perf_counter()
+            log.write(f"$ {' '.join(words)}\n")
+            log.flush()
+            try:
+                code = subprocess.run(words, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                      timeout=max(left, 1.0)).returncode
+            except subprocess.TimeoutExpired:
+                code = None
+            record["commands"].append({"command": " ".join(command), "exit_code": code,
+                                       "wall_s": round(time.perf_counter() - t0, 1)})
+            if code != 0:
+                record["status"] = "timeout" if code is None else "failed"
+                break
+    record["wall_s"] = round(time.perf_counter() - t_stage, 1)
+    with open(os.path.join(out, "stage.json"), "w") as f:
+        json.dump(record, f, indent=2)
+    print(f"[campaign] {stage.name}: {record['status']} in {record['wall_s']:.0f} s", flush=True)
+    return record
+
+
+def write_archive(path: str, root: str, names: list[str]) -> None:
+    """The small result files of the stages ``names`` in one ``.tar.gz`` with paths ``campaign/<stage>/...``."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with tarfile.open(path, "w:gz") as tar:
+        for name in names:
+            for folder, dirs, files in os.walk(os.path.join(root, name)):
+                dirs[:] = [d for d in dirs if d not in SKIP_DIRS]
+                for file in files:
+                    if file.endswith(KEEP_SUFFIXES):
+                        full = os.path.join(folder, file)
+                        tar.add(full, arcname=os.path.relpath(full, os.path.dirname(root)))
+    print(f"[campaign] wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("stages", nargs="*", help=f"stages to run, in order; allowed: {', '.join(STAGES)}")
+    parser.add_argument("--list", action="store_true", help="list the stages and whether each is done")
+    parser.add_argument("--resume", action="store_true", help="skip stages whose stage.json says done")
+    parser.add_argument("--deadline-s", type=float, default=540.0,
+                        help="wall-clock for all stages of this call together (default 540: a 9-minute call)")
+    parser.add_argument("--archive", default=None, help="write the stages' small results into this .tar.gz")
+    parser.add_argument("--root", default=ROOT, help="where stage directories go (default campaign/)")
+    args = parser.parse_args(argv)
+    unknown = [s for s in args.stages if s not in STAGES]
+    if unknown:
+        parser.error(f"unknown stage(s) {', '.join(unknown)}; allowed: {', '.join(STAGES)}")
+    if args.list or not args.stages:
+        for s in STAGES.values():
+            print(f"{s.name:16s} {stage_status(s.name, args.root) or 'not run':8s} ≤{s.timeout_s:4.0f} s  {s.what}")
+        return 0
+    device, t_start, ran = _device(), time.perf_counter(), []
+    print(f"[campaign] device: {device}", flush=True)
+    for name in args.stages:
+        if args.resume and stage_status(name, args.root) == "done":
+            print(f"[campaign] {name}: already done, skipped", flush=True)
+            continue
+        left = args.deadline_s - (time.perf_counter() - t_start)
+        if left < 30:
+            print(f"[campaign] {name}: not started, {left:.0f} s left of the deadline", flush=True)
+            break
+        run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device)
+        ran.append(name)
+        if args.archive:  # after every stage, so a call cut off still returns what finished
+            write_archive(args.archive, args.root, ran)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""Phase I with the return gradient's samples in normalised units (``isotropic``) or in the ball's own metric
+(``ball``), on trained policies: which finds the lower worst-case return inside the same ball?
+
+    python experiments/perturbation_compare.py runs/inverted_pendulum-1d-wr2l-eps0.4-paper-seed0 ... --out DIR
+
+For every run directory (its trained policy, its ball and ε), Phase I starts at φ0 with each setting and each of
+``--repeats`` keys, with the run's own Phase I sizes and ``--iterations`` iterations; the worst case found is then
+scored by ``--episodes`` fresh episodes (keys no Phase I saw) and its W measured on the run's bucket. Writes
+``perturbation_compare.json`` and a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wr2l_jax import compile_cache
+from wr2l_jax.episodes import return_objective
+from wr2l_jax.evaluation.runs import load_run
+from wr2l_jax.train.run import restore_checkpoint
+from wr2l_jax.train.trainer import make_train
+
+SETTINGS = (("isotropic", 0.05), ("ball", 0.1), ("ball", 0.3))
+
+
+def compare_run(path: str, iterations: int, repeats: int, episodes: int) -> list[dict]:
+    run = load_run(path)
+    rows = []
+    for perturbation, sigma in SETTINGS:
+        wr2l = dataclasses.replace(run.config.wr2l, perturbation=perturbation, sigma=sigma,
+                                   adversary_iterations=iterations)
+        trainer = make_train(dataclasses.replace(run.config, wr2l=wr2l))
+        state = restore_checkpoint(path, jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
+        state = state.replace(x=jnp.zeros_like(state.x))
+        score = return_objective(trainer.task, trainer.parameterization, trainer.coords,
+                                 trainer.ppo.act_fn(state.ppo, False), num_episodes=episodes,
+                                 max_steps=wr2l.episode_steps)
+
+        @jax.jit
+        def one(key, state=state, trainer=trainer, score=score):
+            adversary = trainer.phase_one(state, key)
+            return (adversary.x, score(adversary.x, jax.random.fold_in(key, 10_000)),
+                    trainer.wasserstein(state.bucket)(adversary.x))
+
+        xs, returns, measured = jax.vmap(one)(jax.random.split(jax.random.PRNGKey(1), repeats))
+        phi = np.asarray(jax.vmap(trainer.coords.to_physical)(xs))[:, 0]
+        rows.append({"run": os.path.basename(path), "epsilon": float(state.epsilon), "perturbation": perturbation,
+                     "sigma": sigma, "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
+                     "phi_mean": float(np.mean(phi)), "phi_std": float(np.std(phi)),
+                     "w_measured_mean": float(np.mean(measured)), "repeats": repeats, "iterations": iterations,
+                     "episodes": episodes})
+        r = rows[-1]
+        print(f"{r['run']:48s} {perturbation:9s} σ={sigma:<5g} J(worst) {r['return_mean']:8.1f} ± "
+              f"{r['return_std']:6.1f}  φ {r['phi_mean']:.3f} ± {r['phi_std']:.3f}  W {r['w_measured_mean']:.3g}",
+              flush=True)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("runs", nargs="+")
+    parser.add_argument("--iterations", type=int, default=4)
+    parser.add_argument("--repeats", type=int, default=8)
+    parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--out", default=".")
+    args = parser.parse_args()
+    compile_cache.enable()
+    rows = [row for path in args.runs for row in compare_run(path, args.iterations, args.repeats, args.episodes)]
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "perturbation_compare.json"), "w") as f:
+        json.dump(rows, f, indent=2)
+    lines = ["| run | ε | samples | σ | J at the worst case found | φ found | measured W |",
+             "|---|---:|---|---:|---|---|---:|"]
+    lines += [f"| {r['run']} | {r['epsilon']:g} | {r['perturbation']} | {r['sigma']:g} | {r['return_mean']:.1f} ± "
+              f"{r['return_std']:.1f} | {r['phi_mean']:.3f} ± {r['phi_std']:.3f} | {r['w_measured_mean']:.3g} |"
+              for r in rows]
+    with open(os.path.join(args.out, "perturbation_compare.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""The GPU campaign's mechanics on the CPU: stage status, time limits, resume and the one-archive result."""
+
+import importlib.util
+import json
+import os
+import sys
+import tarfile
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def campaign():
+    spec = importlib.util.spec_from_file_location("campaign", os.path.join(REPO, "experiments", "campaign.py"))
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["campaign"] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def _stage(campaign, name, code, timeout_s=60.0):
+    return campaign.Stage(name, (("python", "-c", code),), timeout_s=timeout_s, what="test")
+
+
+def test_stage_done_timeout_failed(campaign, tmp_path):
+    root = str(tmp_path)
+    write = "import os, sys; d = sys.argv[-1]; open(os.path.join(d, 'r.json'), 'w').write('{}')"
+    ok = campaign.Stage("ok", (("python", "-c", write, "{out}"),), timeout_s=60, what="test")
+    assert campaign.run_stage(ok, root, 60, "cpu")["status"] == "done"
+    assert os.path.exists(tmp_path / "ok" / "r.json")
+    slow = _stage(campaign, "slow", "import time; time.sleep(30)")
+    record = campaign.run_stage(slow, root, 1.0, "cpu")
+    assert record["status"] == "timeout" and record["wall_s"] < 20
+    bad = _stage(campaign, "bad", "raise SystemExit(3)")
+    assert campaign.run_stage(bad, root, 60, "cpu")["commands"][0]["exit_code"] == 3
+    assert [campaign.stage_status(n, root) for n in ("ok", "slow", "bad", "never")] == [
+        "done", "timeout", "failed", None]
+
+
+def test_archive_keeps_results_not_checkpoints(campaign, tmp_path):
+    stage = tmp_path / "s"
+    (stage / "checkpoints").mkdir(parents=True)
+    (stage / "checkpoints" / "big.json").write_text("{}")
+    (stage / "runs" / "r1").mkdir(parents=True)
+    (stage / "runs" / "r1" / "summary.json").write_text("{}")
+    (stage / "weights.bin").write_bytes(b"0" * 10)
+    (stage / "stage.json").write_text(json.dumps({"status": "done"}))
+    path = tmp_path / "out" / "c.tar.gz"
+    campaign.write_archive(str(path), str(tmp_path), ["s"])
+    with tarfile.open(path) as tar:
+        names = sorted(tar.getnames())
+    base = os.path.basename(str(tmp_path))
+    assert names == [f"{base}/s/runs/r1/summary.json", f"{base}/s/stage.json"]
+
+
+def test_resume_skips_done_and_unknown_stage_errors(campaign, tmp_path, monkeypatch, capsys):
+    counter = tmp_path / "count.txt"
+    code = f"open({str(counter)!r}, 'a').write('x')"
+    monkeypatch.setitem(campaign.STAGES, "count", _stage(campaign, "count", code))
+    root = str(tmp_path / "root")
+    for _ in range(2):
+        assert campaign.main(["count", "--resume", "--root", root]) == 0
+    assert counter.read_text() == "x"
+    assert "already done" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        campaign.main(["nonsense", "--root", root])
+    assert "unknown stage(s) nonsense; allowed:" in capsys.readouterr().err
