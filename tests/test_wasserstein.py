@@ -117,3 +117,46 @@ def test_zero_order_h0_matches_autodiff_on_inverted_pendulum():
     # In 1-D the estimator's relative spread is √18.5 / √n ≈ 7 % at n = 4,096: 20 % is three standard deviations.
     assert float(exact[0, 0]) > 0
     np.testing.assert_allclose(estimate, exact, rtol=0.2)
+
+
+def _quadratic_residuals(d=21, batch=64, n=5, condition=30.0, seed=0):
+    """Residuals linear in x whose W = mean_b ‖A_b x‖² has a Hessian of condition number ``condition``."""
+    rng = np.random.default_rng(seed)
+    q, _ = np.linalg.qr(rng.normal(size=(d, d)))
+    target = q @ np.diag(np.geomspace(1.0, condition, d)) @ q.T  # the Hessian W should have
+    blocks = rng.normal(size=(batch, n, d))
+    gram = 2.0 * np.einsum("bni,bnj->ij", blocks, blocks) / batch
+    # Whiten the blocks so that 2·mean(AᵀA) is exactly `target`.
+    fix = np.linalg.cholesky(target) @ np.linalg.inv(np.linalg.cholesky(gram))
+    a = jnp.asarray(np.einsum("bni,ji->bnj", blocks, fix), jnp.float32)
+    return (lambda x: jnp.einsum("bnj,j->bn", a, x)), target
+
+
+def test_gauss_newton_ball_is_the_ball_of_a_quadratic_w_in_21_dimensions():
+    residuals, target = _quadratic_residuals()
+    w = lambda x: jnp.mean(jnp.sum(residuals(x) ** 2, axis=-1))  # noqa: E731
+    h0 = W.gauss_newton(residuals, jnp.zeros(21))
+    np.testing.assert_allclose(h0, target, rtol=1e-4, atol=1e-4)
+    epsilon = 0.01
+    u = jax.random.normal(jax.random.PRNGKey(0), (256, 21))
+    scale = jnp.sqrt(2.0 * epsilon / jnp.einsum("ki,ij,kj->k", u, h0, u))
+    boundary = u * scale[:, None]  # ½ xᵀH0x = ε
+    true_w = jax.vmap(w)(boundary)
+    assert float(jnp.max(jnp.abs(true_w / epsilon - 1.0))) < 0.01
+
+
+def test_measured_w_equals_epsilon_where_phase_one_stops_on_a_quadratic_w():
+    """Phase I on the Gauss–Newton ball of a quadratic W, with a J it minimises on the boundary: the W measured at
+    its result (not the model's ½xᵀH0x) is ε."""
+    from wr2l_jax.adversary import AdversaryConfig, WassersteinBall, phase_one
+    from wr2l_jax.estimators import make_positive_definite
+
+    residuals, _ = _quadratic_residuals(d=6, seed=1)
+    w = lambda x: jnp.mean(jnp.sum(residuals(x) ** 2, axis=-1))  # noqa: E731
+    pd = make_positive_definite(W.gauss_newton(residuals, jnp.zeros(6)))
+    ball = WassersteinBall(jnp.zeros(6), pd.matrix, pd.inverse, jnp.full(6, -jnp.inf), jnp.full(6, jnp.inf))
+    slope = jnp.linspace(-1.0, 1.0, 6)
+    for epsilon in (0.003, 0.05):
+        state = phase_one(lambda x, key: slope @ x, ball, jnp.zeros(6), jax.random.PRNGKey(0),
+                          AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=2))
+        np.testing.assert_allclose(w(state.x), epsilon, rtol=1e-3)

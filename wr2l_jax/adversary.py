@@ -165,12 +165,7 @@ class _ActiveSet(NamedTuple):
 
 def _solve_free(grad: jax.Array, hessian: jax.Array, epsilon, active: _ActiveSet) -> tuple[jax.Array, jax.Array]:
     """The minimiser of ``gᵀδ`` over ``½ δᵀHδ ≤ ε`` with the fixed coordinates of ``δ`` at their values: ``[d]`` δ
-    and ``[]`` the multiplier λ of the ellipsoid (``g_F + λ (Hδ)_F = 0``).
-
-    With ``a`` the fixed part, ``w = H_FF⁻¹ H_FA a`` and ``y = δ_F + w``, the constraint reads
-    ``½ yᵀH_FF y ≤ ε − ½ aᵀ(H_AA − H_AF H_FF⁻¹ H_FA) a``: the closed form of the unbounded step on a smaller
-    ellipsoid. Masked matrices keep every shape ``[d]``: the fixed block of the system is the identity.
-    """
+    and ``[]`` the multiplier λ of the ellipsoid (``g_F + λ (Hδ)_F = 0``); ``docs/derivations.md``, "Bounds"."""
     free = (~active.fixed).astype(grad.dtype)
     system = hessian * free[:, None] * free[None, :] + jnp.diag(1.0 - free)
     a = jnp.where(active.fixed, active.value, 0.0)

@@ -206,17 +206,21 @@ def stochastic_wasserstein_objective(
     return objective
 
 
-def gauss_newton_hessian(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket) -> jax.Array:
-    """``[d, d]`` H0 of :func:`wasserstein_objective` at ``x = 0``, exactly, by autodiff through the simulator step.
+def gauss_newton(residuals: Callable[[jax.Array], jax.Array], x0: jax.Array) -> jax.Array:
+    """``[d, d]`` ``2·mean_b J_bᵀJ_b`` of ``residuals: [d] -> [B, n]`` at ``x0`` (forward mode, ``d`` tangents):
+    the Hessian at ``x0`` of ``mean_b ‖r_b(x) − r_b(x0)‖²``, exactly (the second-order terms carry the residual,
+    which vanishes there)."""
+    jacobians = jax.jacfwd(residuals)(x0)  # [B, n, d]
+    return 2.0 * jnp.einsum("bni,bnj->ij", jacobians, jacobians) / jacobians.shape[0]
 
-    With residuals ``r_b(x)`` = scaled successor under ``x`` minus under the reference, ``W = mean_b ‖r_b‖²`` and
-    ``∇²W = mean_b 2 (J_bᵀJ_b + Σ_i r_bi ∇²r_bi)``; at ``x = 0`` every ``r_b`` vanishes, so ``H0 = mean_b 2 J_bᵀJ_b``
-    (the Gauss–Newton matrix, positive semi-definite by construction) and only first derivatives are needed. They
-    are forward mode (``jacfwd``, ``d`` tangents): MJX's constraint solver is a ``while_loop``, which reverse mode
-    cannot differentiate, and a second-order pass would multiply the vanishing residuals by derivatives of the
-    solver that can be non-finite (0 · NaN). The derivative is taken without the bound clip, so a parameter whose
-    reference sits on its bound (a zero armature) gets its one-sided derivative, not half of it.
+
+def gauss_newton_hessian(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket) -> jax.Array:
+    """``[d, d]`` H0 of :func:`wasserstein_objective` at ``x = 0``, exactly: :func:`gauss_newton` of the scaled
+    successors (positive semi-definite by construction; derivation in ``docs/derivations.md``).
+
+    Forward mode, because MJX's constraint solver is a ``while_loop`` that reverse mode cannot differentiate. The
+    derivative is taken without the bound clip, so a parameter whose reference sits on its bound (a zero
+    armature) gets its one-sided derivative, not half of it.
     """
     successors = _successors_at(task, parameterization, coords, bucket, clip=False)
-    jacobians = jax.jacfwd(successors)(jnp.zeros_like(coords.reference))  # [B, n, d]
-    return 2.0 * jnp.einsum("bni,bnj->ij", jacobians, jacobians) / jacobians.shape[0]
+    return gauss_newton(successors, jnp.zeros_like(coords.reference))
