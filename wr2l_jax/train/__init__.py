@@ -1,0 +1,20 @@
+"""Training: the configuration (:mod:`.config`), the table of algorithms (:mod:`.algorithms`), the fused trainer
+(:mod:`.trainer`), the sampling baselines' systems (:mod:`.randomization`) and the host loop with its run
+directories (:mod:`.run`)."""
+
+from wr2l_jax.train.algorithms import Algorithm, Worlds, register
+from wr2l_jax.train.config import RandomizationConfig, TrainConfig, WR2LConfig, preset
+from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
+
+__all__ = [
+    "Algorithm",
+    "RandomizationConfig",
+    "TrainConfig",
+    "Trainer",
+    "TrainerState",
+    "WR2LConfig",
+    "Worlds",
+    "make_train",
+    "preset",
+    "register",
+]
