@@ -136,7 +136,8 @@ def test_random_systems_are_uniform_around_phi0_and_clipped():
         (lambda: parse_sweep("pole.length=a:2:3"), r"LO and HI must be numbers, got 'a'"),
         (lambda: parse_sweep("pole.length=1:2:x"), r"N must be an integer >= 1, got 'x'"),
         (lambda: sweep_systems(TASK, [Sweep("pole.width", 1, 2, 3)]),
-         r"unknown parameter 'pole.width' for task 'cartpole'; allowed: pole.length, cart.mass"),
+         r"unknown parameter 'pole.width' for task 'cartpole' \(did you mean 'pole.length'\?\); allowed: pole.length, "
+         r"cart.mass"),
         (lambda: sweep_systems(TASK, [Sweep("pole.length", 2, 1, 3)]), r"LO = 2 > HI = 1; allowed: LO <= HI"),
         (lambda: sweep_systems(TASK, [Sweep("pole.length", 1, 2, 0)]), r"N = 0; allowed: an integer >= 1"),
         (lambda: sweep_systems(TASK, [Sweep("pole.length", 1, 2, 1)]), r"N = 1 with LO = 1 != HI = 2"),

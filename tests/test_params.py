@@ -67,6 +67,8 @@ def test_density_scales_mass_and_inertia(hopper):
         (lambda t: make("hopper", profile="turbo"), "unknown solver profile 'turbo'"),
         (lambda t: t.parameters("3d"), "unknown parameter set '3d'.*allowed: 1d, 2d, high, all"),
         (lambda t: t.parameters(["torso.density", "tail.density"]), "unknown parameter 'tail.density'"),
+        (lambda t: t.parameters("torso.densty"), r"unknown parameter 'torso.densty' .*did you mean 'torso.density'"),
+        (lambda t: t.parameters("hihg"), r"unknown parameter set 'hihg' .*did you mean 'high'"),
         (lambda t: t.parameters(["torso.density", "torso.mass"]), "set the same mass twice"),
         (lambda t: t.parameters(["torso.density", "torso.density"]), "names a parameter twice"),
         (lambda t: t.parameters([]), "at least one parameter"),

@@ -9,6 +9,7 @@ pure and vmappable over ``phi``; parameters outside the subset keep their base-m
 from __future__ import annotations
 
 import dataclasses
+import difflib
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -73,7 +74,8 @@ class ParamSpec:
         for e in self.entries:
             if e.name == name:
                 return e
-        raise ValueError(f"unknown parameter {name!r} for task {self.task!r}; allowed: {', '.join(self.names)}")
+        raise ValueError(f"unknown parameter {name!r} for task {self.task!r}{_did_you_mean(name, self.names)}; "
+                         f"allowed: {', '.join(self.names)}")
 
     def resolve(self, names: str | Sequence[str]) -> tuple[str, ...]:
         """Names of a named set, or an explicit list checked against the spec.
@@ -87,10 +89,13 @@ class ParamSpec:
                 return tuple(e.name for e in self.entries if not (e.quantity == "mass" and e.element in shaped))
             if names in self.sets:
                 return tuple(self.sets[names])
-            raise ValueError(
-                f"unknown parameter set {names!r} for task {self.task!r}; allowed: {', '.join([*self.sets, 'all'])}"
-            )
-        names = tuple(names)
+            if "." not in names and "," not in names:
+                choices = [*self.sets, "all"]
+                raise ValueError(f"unknown parameter set {names!r} for task {self.task!r}"
+                                 f"{_did_you_mean(names, choices)}; allowed: {', '.join(choices)}, or parameter "
+                                 f"names such as {self.names[0]!r}")
+            names = names.split(",")  # one parameter name, or several joined by commas
+        names = tuple(n.strip() for n in names)
         if not names:
             raise ValueError(f"an explicit parameter list for {self.task!r} must name at least one parameter")
         for n in names:
@@ -108,6 +113,11 @@ class ParamSpec:
     def sets_of(self, name: str) -> list[str]:
         """The named sets a parameter belongs to."""
         return [s for s, members in self.sets.items() if name in members]
+
+
+def _did_you_mean(name: str, choices) -> str:
+    close = difflib.get_close_matches(name, list(choices), n=3, cutoff=0.6)
+    return f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
 
 
 def _depends_on_input(fn: Callable, x: jax.Array) -> Any:
