@@ -66,7 +66,7 @@ def _ppo_stage(task: str, max_train_s: int) -> Stage:
 STAGES: dict[str, Stage] = {s.name: s for s in (
     Stage("bench",
           (("wr2l", "bench", "--env", "hopper", "--out", "{out}"),),
-          timeout_s=300,
+          timeout_s=540,  # the WR2L chunk alone compiled for over 3 minutes on an H100: a call of its own
           what="wr2l bench on hopper: raw MJX ceiling, WR2L training and evaluation throughput, CPU pipeline"),
     Stage("bench-envs",
           (("python", "experiments/bench_envs.py", "--throughput-only", "--tasks", "hopper", "walker2d",
