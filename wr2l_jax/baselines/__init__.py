@@ -1,0 +1,32 @@
+"""The paper's other baselines on the same machinery as PPO. Each learner mirrors :class:`wr2l_jax.ppo.train.PPO`:
+``init(key, model, hyper=None)``, ``run(state, model, key, num_iterations)`` (one ``lax.scan``),
+``act_fn(state, deterministic=True)`` (the test-time policy: no adversary) and ``evaluate(state, model, key,
+num_episodes)``, all pure and jittable with the model an argument; ``make_<algo>(config, task, model_axes=None)``
+builds one.
+"""
+
+from wr2l_jax.baselines.action_robust import ActionRobustDDPG, ActionRobustState, make_action_robust
+from wr2l_jax.baselines.config import (
+    ActionRobustConfig,
+    ActionRobustHyper,
+    ActionRobustStatic,
+    DDPGConfig,
+    DDPGHyper,
+    DDPGStatic,
+)
+from wr2l_jax.baselines.ddpg import DDPG, DDPGState, make_ddpg
+
+__all__ = [
+    "DDPG",
+    "ActionRobustConfig",
+    "ActionRobustDDPG",
+    "ActionRobustHyper",
+    "ActionRobustState",
+    "ActionRobustStatic",
+    "DDPGConfig",
+    "DDPGHyper",
+    "DDPGState",
+    "DDPGStatic",
+    "make_action_robust",
+    "make_ddpg",
+]
