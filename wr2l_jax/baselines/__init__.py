@@ -13,11 +13,16 @@ from wr2l_jax.baselines.config import (
     DDPGConfig,
     DDPGHyper,
     DDPGStatic,
+    TRPOConfig,
+    TRPOHyper,
+    TRPOStatic,
 )
 from wr2l_jax.baselines.ddpg import DDPG, DDPGState, make_ddpg
+from wr2l_jax.baselines.trpo import TRPO, make_trpo
 
 __all__ = [
     "DDPG",
+    "TRPO",
     "ActionRobustConfig",
     "ActionRobustDDPG",
     "ActionRobustHyper",
@@ -27,6 +32,10 @@ __all__ = [
     "DDPGHyper",
     "DDPGState",
     "DDPGStatic",
+    "TRPOConfig",
+    "TRPOHyper",
+    "TRPOStatic",
     "make_action_robust",
     "make_ddpg",
+    "make_trpo",
 ]
