@@ -13,15 +13,18 @@ from wr2l_jax.baselines.config import (
     DDPGConfig,
     DDPGHyper,
     DDPGStatic,
+    RARLConfig,
     TRPOConfig,
     TRPOHyper,
     TRPOStatic,
 )
 from wr2l_jax.baselines.ddpg import DDPG, DDPGState, make_ddpg
+from wr2l_jax.baselines.rarl import RARL, RARLState, make_rarl
 from wr2l_jax.baselines.trpo import TRPO, make_trpo
 
 __all__ = [
     "DDPG",
+    "RARL",
     "TRPO",
     "ActionRobustConfig",
     "ActionRobustDDPG",
@@ -32,10 +35,13 @@ __all__ = [
     "DDPGHyper",
     "DDPGState",
     "DDPGStatic",
+    "RARLConfig",
+    "RARLState",
     "TRPOConfig",
     "TRPOHyper",
     "TRPOStatic",
     "make_action_robust",
     "make_ddpg",
+    "make_rarl",
     "make_trpo",
 ]
