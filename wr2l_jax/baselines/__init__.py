@@ -1,8 +1,8 @@
-"""The paper's other baselines on the same machinery as PPO. Each learner mirrors :class:`wr2l_jax.ppo.train.PPO`:
-``init(key, model, hyper=None)``, ``run(state, model, key, num_iterations)`` (one ``lax.scan``),
-``act_fn(state, deterministic=True)`` (the test-time policy: no adversary) and ``evaluate(state, model, key,
-num_episodes)``, all pure and jittable with the model an argument; ``make_<algo>(config, task, model_axes=None)``
-builds one.
+"""The paper's other baselines on the same machinery as PPO: DDPG, the action-robust PR-/NR-MDP (AR-DDPG), TRPO and
+RARL. Each learner mirrors :class:`wr2l_jax.ppo.train.PPO`: ``init(key, model, hyper=None)``,
+``run(state, model, key, num_iterations)`` (one ``lax.scan``), ``act_fn(state, deterministic=True)`` (the test-time
+policy: no adversary) and ``evaluate(state, model, key, num_episodes)``, all pure and jittable with the model an
+argument; ``make_<algo>(config, task, model_axes=None)`` builds one, :func:`default_config` gives per-task settings.
 """
 
 from wr2l_jax.baselines.action_robust import ActionRobustDDPG, ActionRobustState, make_action_robust
@@ -19,12 +19,15 @@ from wr2l_jax.baselines.config import (
     TRPOStatic,
 )
 from wr2l_jax.baselines.ddpg import DDPG, DDPGState, make_ddpg
+from wr2l_jax.baselines.presets import ALGOS, TASKS, default_config
 from wr2l_jax.baselines.rarl import RARL, RARLState, make_rarl
 from wr2l_jax.baselines.trpo import TRPO, make_trpo
 
 __all__ = [
+    "ALGOS",
     "DDPG",
     "RARL",
+    "TASKS",
     "TRPO",
     "ActionRobustConfig",
     "ActionRobustDDPG",
@@ -40,6 +43,7 @@ __all__ = [
     "TRPOConfig",
     "TRPOHyper",
     "TRPOStatic",
+    "default_config",
     "make_action_robust",
     "make_ddpg",
     "make_rarl",

@@ -1,0 +1,42 @@
+"""Each baseline learns the continuous cart-pole (pure JAX, fast) with its preset (:mod:`wr2l_jax.baselines.presets`
+records the seed sweeps behind the budgets and thresholds).
+
+A run is split into chunks of one compiled ``run``, with the greedy policy (the adversaries off) evaluated on 16
+episodes after every chunk. These learners' greedy returns on this task still swing late in training (the sweeps
+saw seeds at 500 fall back to ~150 a chunk later), so the claim is that every seed reaches the threshold within
+the preset's budget: a seed stops at the first checkpoint that clears it.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from wr2l_jax.baselines import default_config, make_action_robust, make_ddpg, make_rarl, make_trpo
+from wr2l_jax.envs import make
+
+MAKERS = {"ddpg": make_ddpg, "pr-mdp": make_action_robust, "nr-mdp": make_action_robust, "trpo": make_trpo,
+          "rarl": make_rarl}
+CHUNKS = 10
+THRESHOLD = 450.0  # of the cart-pole's 500
+
+
+@pytest.mark.parametrize("algo", list(MAKERS))
+def test_baseline_reaches_the_threshold_on_the_cartpole(algo):
+    task = make("cartpole")
+    model = task.base_model
+    config = default_config(algo, "cartpole")
+    learner = MAKERS[algo](config, task)
+    run = jax.jit(lambda state, key: learner.run(state, model, key, config.static.num_iterations // CHUNKS))
+    evaluate = jax.jit(lambda state, key: learner.evaluate(state, model, key, num_episodes=16).mean())
+    for seed in range(2):
+        k_init, k_run, k_eval = jax.random.split(jax.random.key(seed), 3)
+        state, returns = learner.init(k_init, model), []
+        for chunk in range(CHUNKS):
+            state, _ = run(state, jax.random.fold_in(k_run, chunk))
+            returns.append(float(evaluate(state, jax.random.fold_in(k_eval, chunk))))
+            if returns[-1] >= THRESHOLD:
+                break
+        print(algo, seed, int(state.env_steps), np.round(returns, 1).tolist())
+        assert returns[-1] >= THRESHOLD, (algo, seed, returns)
