@@ -26,11 +26,12 @@ import numpy as np
 from wr2l_jax import compile_cache
 from wr2l_jax.evaluation.core import summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
-from wr2l_jax.evaluation.runs import RunEvaluation, algo_label, evaluate_runs, load_run
+from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, evaluate_runs, load_run
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_runs
 
-BASELINES = ("ppo", "dr", "epopt")
+BASELINES = ("ppo", "dr", "epopt", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp")
+DEFAULT_BASELINES = ("ppo", "dr", "epopt")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(REPO, "docs", "results")
 
@@ -60,8 +61,8 @@ def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
                                                 "a temporary directory for smoke)")
     p.add_argument("--out", default=None, help="where the table and PNGs go (default docs/results/ for paper, "
                                                "a temporary directory for smoke)")
-    p.add_argument("--baselines", nargs="*", choices=BASELINES, default=list(BASELINES),
-                   help="baselines trained beside WR²L (default: all); none: WR²L alone")
+    p.add_argument("--baselines", nargs="*", choices=BASELINES, default=list(DEFAULT_BASELINES),
+                   help=f"baselines trained beside WR²L (default: {' '.join(DEFAULT_BASELINES)}); none: WR²L alone")
     return p
 
 
@@ -72,7 +73,7 @@ class Setup:
     runs: str
     out: str
     size: EvalSize
-    baselines: tuple[str, ...] = BASELINES
+    baselines: tuple[str, ...] = DEFAULT_BASELINES
 
 
 def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
@@ -93,9 +94,8 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
 def run_path(s: Setup, config) -> str:
     """Where the run of ``config`` lives under ``s.runs`` (its name says env, set, algorithm, setting, seed)."""
     params = config.params if isinstance(config.params, str) else "-".join(config.params)
-    r = config.randomization
-    detail = {"wr2l": f"-eps{config.wr2l.epsilon:g}", "dr": f"-r{r.half_width:g}",
-              "epopt": f"-r{r.half_width:g}-f{r.fraction:g}"}.get(config.algo, "")
+    detail = algo_detail(config, "-").replace("ε=", "eps").replace("±", "r").replace(" worst ", "-f")
+    detail = detail.replace("α=", "alpha").replace("F=", "force")
     return os.path.join(s.runs, f"{config.env}-{params}-{config.algo}{detail}-{s.preset}-seed{config.seed}")
 
 

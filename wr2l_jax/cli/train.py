@@ -18,7 +18,8 @@ def train_overrides(args: argparse.Namespace) -> dict:
 
     flags = {"algo": args.algo, "seed": args.seed, "wr2l.epsilon": args.epsilon,
              "randomization.half_width": args.randomize, "randomization.fraction": args.epopt_fraction,
-             "randomization.candidates": args.epopt_candidates}
+             "randomization.candidates": args.epopt_candidates, "learner.hyper.alpha": args.alpha,
+             "learner.adv_force": args.adv_force}
     changes = {k: v for k, v in flags.items() if v is not None}
     if args.params:
         changes["params"] = args.params if "," not in args.params else tuple(args.params.split(","))
@@ -38,7 +39,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         if name == "smoke":
             print("wr2l: no accelerator found: using the CPU-sized 'smoke' preset (--preset paper for the full run)",
                   file=sys.stderr)
-    config = preset(args.env, name).override(train_overrides(args))
+    changes = train_overrides(args)
+    # The algorithm goes to the preset: a baseline with its own learner gets its settings at the PPO budget there.
+    config = preset(args.env, name, algo=changes.pop("algo", "wr2l")).override(changes)
     out = args.out or os.path.join("runs", f"{config.env}-{config.algo}-{name}-seed{config.seed}")
     try:
         summary = train_run(config, out, resume=args.resume, mesh=sharding.make_mesh(args.devices))
@@ -64,6 +67,10 @@ def add_train(sub) -> None:
                    help="epopt: the worst fraction of the candidates PPO trains on (default 0.1)")
     p.add_argument("--epopt-candidates", type=int, default=None,
                    help="epopt: random systems scored per outer iteration (default 64)")
+    p.add_argument("--alpha", type=float, default=None,
+                   help="pr-mdp/nr-mdp: the adversary's probability (PR) or mixture weight (NR) (default 0.1)")
+    p.add_argument("--adv-force", type=float, default=None,
+                   help="rarl: the bound of every force component the adversary applies, in newtons (default 5)")
     p.add_argument("--seed", type=int, default=None, help="run seed (default the preset's, 0)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="any config field by dotted path, repeatable: --set wr2l.hessian=zero_order "

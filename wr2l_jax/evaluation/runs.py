@@ -51,10 +51,20 @@ def deterministic_act(ppo: PPO):
 
 def algo_label(config: TrainConfig) -> str:
     """The algorithm with the setting that tells its runs apart (``wr2l ε=0.01``, ``dr ±0.5``, ...)."""
-    r = config.randomization
-    detail = {"wr2l": f" ε={config.wr2l.epsilon:g}", "dr": f" ±{r.half_width:g}",
-              "epopt": f" ±{r.half_width:g} worst {r.fraction:g}"}.get(config.algo, "")
-    return f"{config.algo}{detail}"
+    return f"{config.algo}{algo_detail(config, ' ')}"
+
+
+def algo_detail(config: TrainConfig, sep: str) -> str:
+    """The setting that tells runs of one algorithm apart, e.g. ``ε=0.01`` (WR²L), ``±0.5`` (DR), ``α=0.1``
+    (PR-/NR-MDP), ``F=5`` (RARL); ``sep`` joins it to the name; empty for the others."""
+    r, learner = config.randomization, config.learner
+    detail = {"wr2l": f"ε={config.wr2l.epsilon:g}", "dr": f"±{r.half_width:g}",
+              "epopt": f"±{r.half_width:g} worst {r.fraction:g}"}.get(config.algo)
+    if config.algo in ("pr-mdp", "nr-mdp"):
+        detail = f"α={float(learner.hyper.alpha):g}"
+    elif config.algo == "rarl":
+        detail = f"F={learner.adv_force:g}"
+    return "" if detail is None else sep + detail
 
 
 def run_label(config: TrainConfig) -> str:
@@ -111,7 +121,7 @@ def evaluate_runs(
     out = []
     for run in runs:
         systems = build(run.ppo.task, run.phi0)
-        cache_key = (run.config.profile, run.config.ppo.static, systems.parameterization.names)
+        cache_key = (run.config.profile, type(run.ppo).__name__, run.ppo.config.static, systems.parameterization.names)
         if cache_key not in evaluators:
             evaluators[cache_key] = Evaluator(run.ppo.task, systems.parameterization, deterministic_act(run.ppo),
                                               episodes, max_steps, mesh)

@@ -24,6 +24,16 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from wr2l_jax.baselines import (
+    ActionRobustConfig,
+    DDPGConfig,
+    RARLConfig,
+    TRPOConfig,
+    make_action_robust,
+    make_ddpg,
+    make_rarl,
+    make_trpo,
+)
 from wr2l_jax.train.randomization import Systems, worst_fraction
 
 if TYPE_CHECKING:
@@ -59,6 +69,10 @@ class Algorithm:
         (:class:`~wr2l_jax.train.randomization.RandomizedTask`); ``worlds`` then returns a ``Systems``.
       uses_ball: estimate H0 and the Wasserstein ball at init (Phase I needs them).
       description: one line for ``--help`` and the docs.
+      learner: ``(TrainConfig.learner, task) -> learner`` for a Phase II learner other than PPO (the PPO contract:
+        ``init``, ``run``, ``act_fn``, ``evaluate``, ``task``, ``config``); None trains PPO from
+        ``TrainConfig.ppo``.
+      learner_config: the type ``TrainConfig.learner`` must have with ``learner`` (None otherwise).
     """
 
     name: str
@@ -66,6 +80,8 @@ class Algorithm:
     per_episode_systems: bool = False
     uses_ball: bool = False
     description: str = ""
+    learner: Callable[[Any, Any], Any] | None = None
+    learner_config: type | None = None
 
 
 def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
@@ -114,6 +130,16 @@ for _entry in (
               description="domain randomisation: every episode under its own random phi"),
     Algorithm("epopt", _epopt, per_episode_systems=True,
               description="EPOpt: episodes under the worst-scoring fraction of random systems"),
+    Algorithm("trpo", _nominal, learner=make_trpo, learner_config=TRPOConfig,
+              description="TRPO at phi0 (natural gradient by conjugate gradients, KL-constrained line search)"),
+    Algorithm("rarl", _nominal, learner=make_rarl, learner_config=RARLConfig,
+              description="RARL at phi0: a PPO adversary pushes named bodies with bounded forces, zero-sum"),
+    Algorithm("ddpg", _nominal, learner=make_ddpg, learner_config=DDPGConfig,
+              description="DDPG at phi0 (replay buffer on the device, target networks)"),
+    Algorithm("pr-mdp", _nominal, learner=make_action_robust, learner_config=ActionRobustConfig,
+              description="PR-MDP (AR-DDPG): with probability alpha an adversary's action replaces the agent's"),
+    Algorithm("nr-mdp", _nominal, learner=make_action_robust, learner_config=ActionRobustConfig,
+              description="NR-MDP (AR-DDPG): the executed action is (1 - alpha) a + alpha a_adversary"),
 ):
     register(_entry)
 

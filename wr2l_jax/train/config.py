@@ -14,6 +14,19 @@ from typing import Any
 
 from wr2l_jax import config_paths
 from wr2l_jax.adversary import PERTURBATIONS
+from wr2l_jax.baselines.config import (
+    ActionRobustConfig,
+    ActionRobustHyper,
+    ActionRobustStatic,
+    DDPGConfig,
+    DDPGHyper,
+    DDPGStatic,
+    RARLConfig,
+    TRPOConfig,
+    TRPOHyper,
+    TRPOStatic,
+)
+from wr2l_jax.baselines.presets import default_config as baseline_default
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
 from wr2l_jax.ppo.presets import default_config
@@ -140,6 +153,9 @@ class TrainConfig:
       randomization: the random systems of ``dr`` and ``epopt`` (unused by the others).
       ppo: PPO settings (its ``num_iterations`` is unused: the trainer sets the budget).
       wr2l: Phase I settings.
+      learner: the Phase II learner's settings for the baselines that are not PPO (``ddpg``, ``pr-mdp``,
+        ``nr-mdp``, ``trpo``, ``rarl``: :mod:`wr2l_jax.baselines`); None for the others. ``preset`` fills it with
+        the baseline's per-task default at the PPO budget.
     """
 
     env: str = "cartpole"
@@ -154,11 +170,19 @@ class TrainConfig:
     randomization: RandomizationConfig = RandomizationConfig()
     ppo: PPOConfig = PPOConfig()
     wr2l: WR2LConfig = WR2LConfig()
+    learner: Any = None
 
     def __post_init__(self):
         if self.env not in TASK_NAMES:
             raise ValueError(f"env = {self.env!r}; allowed: {', '.join(TASK_NAMES)}")
-        algorithms.get(self.algo)  # raises for an unknown name, listing the table
+        algorithm = algorithms.get(self.algo)  # raises for an unknown name, listing the table
+        wanted = algorithm.learner_config
+        if wanted is not None and not isinstance(self.learner, wanted):
+            raise ValueError(f"algo = {self.algo!r} trains with a {wanted.__name__} in TrainConfig.learner, got "
+                             f"{type(self.learner).__name__}; allowed: preset(env, algo={self.algo!r}) fills it")
+        if wanted is None and self.learner is not None:
+            raise ValueError(f"learner = {type(self.learner).__name__} is set, but algo = {self.algo!r} trains "
+                             f"with PPO (TrainConfig.ppo); allowed: learner=None")
         for name in ("outer_iterations", "ppo_iterations", "chunk"):
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
         if self.outer_iterations % self.chunk:
@@ -177,12 +201,15 @@ class TrainConfig:
 
     @property
     def env_steps_per_outer(self) -> int:
-        return self.ppo_iterations * self.ppo.static.batch_size
+        """Env steps Phase II simulates per outer iteration (the budget's unit)."""
+        return self.ppo_iterations * learner_steps_per_iteration(self.ppo if self.learner is None else self.learner)
 
     def to_json(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
         out["phi0"] = dict(self.phi0)
         out["params"] = self.params if isinstance(self.params, str) else list(self.params)
+        if self.learner is not None:
+            out["learner"] = {"type": type(self.learner).__name__, **out["learner"]}
         return out
 
     @classmethod
@@ -191,9 +218,11 @@ class TrainConfig:
         data = dict(data)
         ppo, wr2l, params = data.pop("ppo"), data.pop("wr2l"), data.pop("params")
         randomization = RandomizationConfig(**data.pop("randomization", {}))
-        static = {k: tuple(v) if isinstance(v, list) else v for k, v in ppo["static"].items()}
+        learner = data.pop("learner", None)
         return cls(**data, params=params if isinstance(params, str) else tuple(params), randomization=randomization,
-                   ppo=PPOConfig(PPOStatic(**static), PPOHyper(**ppo["hyper"])), wr2l=WR2LConfig(**wr2l))
+                   ppo=_learner_from_json(PPOConfig, ppo), wr2l=WR2LConfig(**wr2l),
+                   learner=None if learner is None else _learner_from_json(LEARNER_CONFIGS[learner.pop("type")],
+                                                                           learner))
 
     def override(self, changes: Mapping[str, Any]) -> TrainConfig:
         """This config with ``{dotted.path: value}`` changes (``{"wr2l.epsilon": 0.05,
@@ -203,6 +232,44 @@ class TrainConfig:
 
     def dumps(self) -> str:
         return json.dumps(self.to_json(), indent=2, sort_keys=True)
+
+
+# The learner configurations a run directory can hold: (config, static, hyper) classes by the config's name.
+LEARNER_CONFIGS = {c.__name__: c for c in (PPOConfig, DDPGConfig, ActionRobustConfig, TRPOConfig, RARLConfig)}
+_PARTS = {PPOConfig: (PPOStatic, PPOHyper), DDPGConfig: (DDPGStatic, DDPGHyper),
+          ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper), TRPOConfig: (TRPOStatic, TRPOHyper),
+          RARLConfig: (PPOStatic, PPOHyper)}
+
+
+def _tuples(values: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+
+
+def _learner_from_json(kind: type, data: Mapping[str, Any]):
+    """A learner config (``PPOConfig`` or a baseline's) from its ``dataclasses.asdict``."""
+    static, hyper = _PARTS[kind]
+    rest = _tuples({k: v for k, v in data.items() if k not in ("static", "hyper")})
+    return kind(static(**_tuples(data["static"])), hyper(**data["hyper"]), **rest)
+
+
+def learner_steps_per_iteration(learner) -> int:
+    """Env steps one iteration of ``learner`` (a ``PPOConfig`` or a baseline's config) simulates."""
+    if hasattr(learner, "steps_per_iteration"):  # RARL: both agents' rollouts
+        return learner.steps_per_iteration
+    static = learner.static
+    return static.steps_per_iteration if hasattr(static, "steps_per_iteration") else static.batch_size
+
+
+def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
+    """For a baseline with its own learner: that learner's per-task default, with as many iterations per outer
+    iteration as spend (about) the same env steps as the PPO budget of ``base``."""
+    wanted = algorithms.get(algo).learner_config
+    if wanted is None:
+        return {}
+    learner = baseline_default(algo, base.env if base.env != "cartpole_discrete" else "cartpole")
+    per_outer = max(1, round(base.env_steps_per_outer / learner_steps_per_iteration(learner)))
+    static = dataclasses.replace(learner.static, num_iterations=per_outer * base.outer_iterations)
+    return {"learner": dataclasses.replace(learner, static=static), "ppo_iterations": per_outer}
 
 
 # Paper references: hopper and walker2d are trained around a torso density of 1750 (Figs. 3, 4).
@@ -238,4 +305,9 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
                            wr2l=WR2LConfig(epsilon=0.01, grad_samples=4, adversary_iterations=1, step_sizes=2,
                                            episodes=2, episode_steps=50, hessian_samples=64, bucket_envs=4,
                                            bucket_steps=4))
+    algo = overrides.get("algo", base.algo)
+    if "learner" not in overrides and algorithms.get(algo).learner_config is not None:
+        staged = dataclasses.replace(base, **{k: v for k, v in overrides.items() if k not in ("algo",
+                                                                                             "ppo_iterations")})
+        overrides = {**_with_learner(staged, algo), **overrides}
     return dataclasses.replace(base, **overrides)

@@ -59,9 +59,13 @@ def _host(metrics: dict) -> list[dict[str, Any]]:
 
 def _check_finite(state: TrainerState, rows: list[dict]) -> None:
     for row in rows:
-        for k in ("return_nominal", "wasserstein_model", "wasserstein_measured", "phi_distance", "entropy",
-                  "policy_loss", "value_loss"):
+        for k in ("return_nominal", "wasserstein_model", "wasserstein_measured", "phi_distance"):
             if not np.all(np.isfinite(row[k])):
+                raise NonFiniteError(f"outer iteration {row['outer']}: {k} = {row[k]} is not finite")
+        # NaN marks a loss that was not computed (DDPG's warm-up, an entropy a deterministic policy lacks, a run
+        # stopped by the entropy rule); an infinity is a diverged one.
+        for k in ("entropy", "policy_loss", "value_loss"):
+            if np.any(np.isinf(row[k])):
                 raise NonFiniteError(f"outer iteration {row['outer']}: {k} = {row[k]} is not finite")
     for path, leaf in jax.tree_util.tree_leaves_with_path(state.ppo.params):
         if not np.all(np.isfinite(np.asarray(leaf))):

@@ -52,7 +52,7 @@ class TrainerState:
     """Everything a run carries between outer iterations (a pytree of arrays: checkpointable, vmappable).
 
     Attributes:
-      ppo: the PPO training state (policy, optimiser, running worlds).
+      ppo: the Phase II learner's state (PPO's, or a baseline learner's: policy, optimiser, running worlds).
       x: ``[d]`` the adversary's current worst case in normalised coordinates (0 is φ0).
       ball: the Wasserstein ball (H0 at φ0, its inverse, physical bounds).
       bucket: the (s, a) pairs W is measured on (collected once at φ0).
@@ -83,7 +83,7 @@ class Trainer:
     config: TrainConfig
     task: Any
     coords: Coords
-    ppo: PPO
+    ppo: PPO  # the Phase II learner: PPO, or a baseline's learner with PPO's contract
     parameterization: Any
     algorithm: Algorithm
     mesh: Mesh | None = None
@@ -263,5 +263,7 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None, algorithm: Algorit
     if algorithm.per_episode_systems:
         r = config.randomization
         ppo_task = RandomizedTask(task, parameterization, coords, r.half_width, r.distribution)
-    return Trainer(config=config, task=task, coords=coords, ppo=make_ppo(config.ppo, ppo_task),
-                   parameterization=parameterization, algorithm=algorithm, mesh=mesh)
+    learner = make_ppo(config.ppo, ppo_task) if algorithm.learner is None else algorithm.learner(config.learner,
+                                                                                                  ppo_task)
+    return Trainer(config=config, task=task, coords=coords, ppo=learner, parameterization=parameterization,
+                   algorithm=algorithm, mesh=mesh)
