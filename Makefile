@@ -30,6 +30,7 @@ campaign: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check wr2l_jax tests experiments
+	$(VENV)/bin/ruff format --check wr2l_jax tests experiments
 
 clean:
 	rm -rf $(VENV) build *.egg-info

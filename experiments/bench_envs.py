@@ -48,8 +48,14 @@ def main() -> None:
     print(f"device: {jax.devices()[0].device_kind}  jax {jax.__version__}", flush=True)
 
     # Every task under gym and fast; the fastest profile's throughput on hopper only (its fidelity on all).
-    cases = [ThroughputCase(t, p, b, per) for t in args.tasks for p in args.profiles for b in batches
-             for per in (False, True) if p != "fastest" or (t == "hopper" and not per)]
+    cases = [
+        ThroughputCase(t, p, b, per)
+        for t in args.tasks
+        for p in args.profiles
+        for b in batches
+        for per in (False, True)
+        if p != "fastest" or (t == "hopper" and not per)
+    ]
     if args.fidelity_only:
         cases = []
     t0 = time.perf_counter()
@@ -59,11 +65,17 @@ def main() -> None:
     for case, (fn, fargs, secs) in zip(cases, compiled, strict=True):
         sps = time_compiled(fn, fargs, case)
         rows.append({**case.__dict__, "env_steps_per_s": sps, "compile_s": secs})
-        print(f"{case.task:18s} {case.profile:8s} {case.batch:6d} {'per-world' if case.per_world_phi else 'shared':9s}"
-              f" {sps:12,.0f} env-steps/s", flush=True)
+        print(
+            f"{case.task:18s} {case.profile:8s} {case.batch:6d} {'per-world' if case.per_world_phi else 'shared':9s}"
+            f" {sps:12,.0f} env-steps/s",
+            flush=True,
+        )
 
-    programs = [] if args.throughput_only else [fidelity_program(t, p, worlds, horizon) for t in args.tasks
-                                                for p in args.profiles]
+    programs = (
+        []
+        if args.throughput_only
+        else [fidelity_program(t, p, worlds, horizon) for t in args.tasks for p in args.profiles]
+    )
     fid_compiled = compile_all(programs)
     fidelity = []
     for i, t in enumerate(args.tasks if programs else []):
@@ -78,14 +90,29 @@ def main() -> None:
                 fidelity.append({"task": t, "profile": p, **fidelity_summary(outs["gym"], outs[p])})
         fidelity.append({"task": t, "profile": "gym+1e-6 (chaos floor)", **fidelity_summary(outs["gym"], floor)})
     print(f"\nfidelity vs gym (random actions, {worlds} worlds, {horizon} steps)")
-    keys = ("mean_return_gym", "mean_return", "mean_abs_return_diff", "episode_length_agreement",
-            "state_rms_dev_step10", "state_rms_dev_step50")
+    keys = (
+        "mean_return_gym",
+        "mean_return",
+        "mean_abs_return_diff",
+        "episode_length_agreement",
+        "state_rms_dev_step10",
+        "state_rms_dev_step50",
+    )
     print(f"{'task':18s} {'profile':24s} " + " ".join(f"{k[:14]:>14s}" for k in keys))
     for r in fidelity:
         print(f"{r['task']:18s} {r['profile']:24s} " + " ".join(f"{r[k]:14.4g}" for k in keys))
     with open(os.path.join(args.out, "bench_envs.json"), "w") as f:
-        json.dump({"device": jax.devices()[0].device_kind, "jax": jax.__version__, "throughput": rows,
-                   "fidelity": fidelity, "precision": jnp.zeros(()).dtype.name}, f, indent=2)
+        json.dump(
+            {
+                "device": jax.devices()[0].device_kind,
+                "jax": jax.__version__,
+                "throughput": rows,
+                "fidelity": fidelity,
+                "precision": jnp.zeros(()).dtype.name,
+            },
+            f,
+            indent=2,
+        )
 
 
 if __name__ == "__main__":

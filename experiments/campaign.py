@@ -56,46 +56,129 @@ class Stage:
 def _ppo_stage(task: str, max_train_s: int) -> Stage:
     return Stage(
         f"ppo-{task}",
-        (("python", "experiments/ppo_learning.py", "--tasks", task, "--seeds", "0", "1", "2", "--budget",
-          "60000000", "--chunks", "30", "--max-train-s", str(max_train_s), "--out", "{out}"),),
+        (
+            (
+                "python",
+                "experiments/ppo_learning.py",
+                "--tasks",
+                task,
+                "--seeds",
+                "0",
+                "1",
+                "2",
+                "--budget",
+                "60000000",
+                "--chunks",
+                "30",
+                "--max-train-s",
+                str(max_train_s),
+                "--out",
+                "{out}",
+            ),
+        ),
         timeout_s=max_train_s + 200,
         what=f"PPO at φ0 on {task}, 3 seeds vmapped in one program, {max_train_s} s of training, curves",
     )
 
 
-STAGES: dict[str, Stage] = {s.name: s for s in (
-    Stage("bench",
-          (("wr2l", "bench", "--env", "hopper", "--out", "{out}"),),
-          timeout_s=540,  # the WR2L chunk alone compiled for over 3 minutes on an H100: a call of its own
-          what="wr2l bench on hopper: raw MJX ceiling, WR2L training and evaluation throughput, CPU pipeline"),
-    Stage("bench-envs",
-          (("python", "experiments/bench_envs.py", "--throughput-only", "--tasks", "hopper", "walker2d",
-            "halfcheetah", "--profiles", "gym", "fast", "--out", "{out}"),),
-          timeout_s=360,
-          what="MJX env-steps/s at 1,024 / 4,096 / 16,384 worlds, shared vs per-world φ, gym vs fast profile"),
-    Stage("h0",
-          (("python", "experiments/h0_compare.py", "--out", "{out}"),),
-          timeout_s=420,
-          what="H0 exact Gauss-Newton vs zero-order (4,096 samples) on every task's 1d / 2d / high set"),
-    _ppo_stage("hopper", 180),
-    _ppo_stage("walker2d", 180),
-    _ppo_stage("halfcheetah", 180),
-    Stage("fig3",
-          (("python", "experiments/fig3_torso_density.py", "--preset", "paper", "--envs", "hopper",
-            "--runs", "{out}/runs", "--out", "{out}"),),
-          timeout_s=540,
-          what="Fig. 3 hopper: WR2L, PPO, DR, EPOpt on torso density, 3 seeds, then the 1D sweep"),
-    Stage("fig4",
-          (("python", "experiments/fig4_heatmaps.py", "--preset", "paper", "--envs", "hopper",
-            "--runs", "{out}/runs", "--out", "{out}"),),
-          timeout_s=540,
-          what="Fig. 4 hopper: torso density x friction heat maps"),
-    Stage("fig5",
-          (("python", "experiments/fig5_random_systems.py", "--preset", "paper", "--envs", "hopper",
-            "--runs", "{out}/runs", "--out", "{out}"),),
-          timeout_s=540,
-          what="Fig. 5 hopper: 1,000 random high-D systems"),
-)}
+STAGES: dict[str, Stage] = {
+    s.name: s
+    for s in (
+        Stage(
+            "bench",
+            (("wr2l", "bench", "--env", "hopper", "--out", "{out}"),),
+            timeout_s=540,  # the WR2L chunk alone compiled for over 3 minutes on an H100: a call of its own
+            what="wr2l bench on hopper: raw MJX ceiling, WR2L training and evaluation throughput, CPU pipeline",
+        ),
+        Stage(
+            "bench-envs",
+            (
+                (
+                    "python",
+                    "experiments/bench_envs.py",
+                    "--throughput-only",
+                    "--tasks",
+                    "hopper",
+                    "walker2d",
+                    "halfcheetah",
+                    "--profiles",
+                    "gym",
+                    "fast",
+                    "--out",
+                    "{out}",
+                ),
+            ),
+            timeout_s=360,
+            what="MJX env-steps/s at 1,024 / 4,096 / 16,384 worlds, shared vs per-world φ, gym vs fast profile",
+        ),
+        Stage(
+            "h0",
+            (("python", "experiments/h0_compare.py", "--out", "{out}"),),
+            timeout_s=420,
+            what="H0 exact Gauss-Newton vs zero-order (4,096 samples) on every task's 1d / 2d / high set",
+        ),
+        _ppo_stage("hopper", 180),
+        _ppo_stage("walker2d", 180),
+        _ppo_stage("halfcheetah", 180),
+        Stage(
+            "fig3",
+            (
+                (
+                    "python",
+                    "experiments/fig3_torso_density.py",
+                    "--preset",
+                    "paper",
+                    "--envs",
+                    "hopper",
+                    "--runs",
+                    "{out}/runs",
+                    "--out",
+                    "{out}",
+                ),
+            ),
+            timeout_s=540,
+            what="Fig. 3 hopper: WR2L, PPO, DR, EPOpt on torso density, 3 seeds, then the 1D sweep",
+        ),
+        Stage(
+            "fig4",
+            (
+                (
+                    "python",
+                    "experiments/fig4_heatmaps.py",
+                    "--preset",
+                    "paper",
+                    "--envs",
+                    "hopper",
+                    "--runs",
+                    "{out}/runs",
+                    "--out",
+                    "{out}",
+                ),
+            ),
+            timeout_s=540,
+            what="Fig. 4 hopper: torso density x friction heat maps",
+        ),
+        Stage(
+            "fig5",
+            (
+                (
+                    "python",
+                    "experiments/fig5_random_systems.py",
+                    "--preset",
+                    "paper",
+                    "--envs",
+                    "hopper",
+                    "--runs",
+                    "{out}/runs",
+                    "--out",
+                    "{out}",
+                ),
+            ),
+            timeout_s=540,
+            what="Fig. 5 hopper: 1,000 random high-D systems",
+        ),
+    )
+}
 
 
 def _resolve(command: tuple[str, ...], out: str) -> list[str]:
@@ -110,8 +193,9 @@ def _resolve(command: tuple[str, ...], out: str) -> list[str]:
 def _device() -> str:
     """The accelerator's name as ``nvidia-smi`` reports it, or ``cpu`` (asked without starting JAX here)."""
     try:
-        out = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True,
-                             text=True, timeout=30)
+        out = subprocess.run(
+            ["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True, text=True, timeout=30
+        )
         return out.stdout.strip().splitlines()[0] if out.returncode == 0 and out.stdout.strip() else "cpu"
     except (OSError, subprocess.TimeoutExpired):
         return "cpu"
@@ -129,8 +213,14 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
     """Run ``stage``'s commands in order within ``limit_s`` seconds; write and return its ``stage.json``."""
     out = os.path.join(root, stage.name)
     os.makedirs(out, exist_ok=True)
-    record = {"stage": stage.name, "device": device, "started": datetime.datetime.now().isoformat(timespec="seconds"),
-              "commands": [], "status": "done", "limit_s": limit_s}
+    record = {
+        "stage": stage.name,
+        "device": device,
+        "started": datetime.datetime.now().isoformat(timespec="seconds"),
+        "commands": [],
+        "status": "done",
+        "limit_s": limit_s,
+    }
     t_stage = time.perf_counter()
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "JAX_DEFAULT_MATMUL_PRECISION": "highest"}
     with open(os.path.join(out, "log.txt"), "a") as log:
@@ -141,12 +231,14 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
             log.write(f"$ {' '.join(words)}\n")
             log.flush()
             try:
-                code = subprocess.run(words, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                      timeout=max(left, 1.0)).returncode
+                code = subprocess.run(
+                    words, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT, timeout=max(left, 1.0)
+                ).returncode
             except subprocess.TimeoutExpired:
                 code = None
-            record["commands"].append({"command": " ".join(command), "exit_code": code,
-                                       "wall_s": round(time.perf_counter() - t0, 1)})
+            record["commands"].append(
+                {"command": " ".join(command), "exit_code": code, "wall_s": round(time.perf_counter() - t0, 1)}
+            )
             if code != 0:
                 record["status"] = "timeout" if code is None else "failed"
                 break
@@ -176,8 +268,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("stages", nargs="*", help=f"stages to run, in order; allowed: {', '.join(STAGES)}")
     parser.add_argument("--list", action="store_true", help="list the stages and whether each is done")
     parser.add_argument("--resume", action="store_true", help="skip stages whose stage.json says done")
-    parser.add_argument("--deadline-s", type=float, default=540.0,
-                        help="wall-clock for all stages of this call together (default 540: a 9-minute call)")
+    parser.add_argument(
+        "--deadline-s",
+        type=float,
+        default=540.0,
+        help="wall-clock for all stages of this call together (default 540: a 9-minute call)",
+    )
     parser.add_argument("--archive", default=None, help="write the stages' small results into this .tar.gz")
     parser.add_argument("--root", default=ROOT, help="where stage directories go (default campaign/)")
     args = parser.parse_args(argv)

@@ -47,22 +47,43 @@ class EvalSize:
 
 
 # paper: the paper's protocol (20 episodes of at most 1,000 steps; 1,000 random systems). smoke: a CPU check.
-EVAL_SIZES = {"paper": EvalSize(episodes=20, max_steps=1000, points=28, random=1000),
-              "smoke": EvalSize(episodes=2, max_steps=200, points=4, random=16)}
+EVAL_SIZES = {
+    "paper": EvalSize(episodes=20, max_steps=1000, points=28, random=1000),
+    "smoke": EvalSize(episodes=2, max_steps=200, points=4, random=16),
+}
 
 
 def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--preset", choices=("smoke", "paper"), default="smoke",
-                   help="smoke: CPU-sized training and test (minutes); paper: the GPU run")
-    p.add_argument("--seeds", type=int, default=None,
-                   help=f"seeds 0..N-1 per algorithm (default 3 for paper, {smoke_seeds} for smoke)")
-    p.add_argument("--runs", default=None, help="root of the run directories (default runs/ for paper, "
-                                                "a temporary directory for smoke)")
-    p.add_argument("--out", default=None, help="where the table and PNGs go (default docs/results/ for paper, "
-                                               "a temporary directory for smoke)")
-    p.add_argument("--baselines", nargs="*", choices=BASELINES, default=list(DEFAULT_BASELINES),
-                   help=f"baselines trained beside WR²L (default: {' '.join(DEFAULT_BASELINES)}); none: WR²L alone")
+    p.add_argument(
+        "--preset",
+        choices=("smoke", "paper"),
+        default="smoke",
+        help="smoke: CPU-sized training and test (minutes); paper: the GPU run",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help=f"seeds 0..N-1 per algorithm (default 3 for paper, {smoke_seeds} for smoke)",
+    )
+    p.add_argument(
+        "--runs",
+        default=None,
+        help="root of the run directories (default runs/ for paper, a temporary directory for smoke)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="where the table and PNGs go (default docs/results/ for paper, a temporary directory for smoke)",
+    )
+    p.add_argument(
+        "--baselines",
+        nargs="*",
+        choices=BASELINES,
+        default=list(DEFAULT_BASELINES),
+        help=f"baselines trained beside WR²L (default: {' '.join(DEFAULT_BASELINES)}); none: WR²L alone",
+    )
     return p
 
 
@@ -99,15 +120,20 @@ def run_path(s: Setup, config) -> str:
     return os.path.join(s.runs, f"{config.env}-{params}-{config.algo}{detail}-{s.preset}-seed{config.seed}")
 
 
-def ensure_runs(s: Setup, env: str, algo: str, seeds: Sequence[int], epsilons: Sequence[float | None] = (None,),
-                **overrides) -> dict[float | None, list[str]]:
+def ensure_runs(
+    s: Setup, env: str, algo: str, seeds: Sequence[int], epsilons: Sequence[float | None] = (None,), **overrides
+) -> dict[float | None, list[str]]:
     """The run directories of ``algo`` for every (ε, seed), ``{ε: [path per seed]}``; the missing ones are trained
     together as one vmapped program (:func:`wr2l_jax.train.run.train_runs`: they differ only in seed and ε).
     ``ε = None`` keeps the preset's. A run directory that holds ``summary.json`` is reused."""
     base = preset(env, s.preset, algo=algo, **overrides)
-    configs = {(eps, seed): dataclasses.replace(
-        base, seed=seed, wr2l=base.wr2l if eps is None else dataclasses.replace(base.wr2l, epsilon=eps))
-        for eps in epsilons for seed in seeds}
+    configs = {
+        (eps, seed): dataclasses.replace(
+            base, seed=seed, wr2l=base.wr2l if eps is None else dataclasses.replace(base.wr2l, epsilon=eps)
+        )
+        for eps in epsilons
+        for seed in seeds
+    }
     paths = {k: run_path(s, c) for k, c in configs.items()}
     missing = [k for k, p in paths.items() if not os.path.exists(os.path.join(p, "summary.json"))]
     started = [os.path.exists(os.path.join(paths[k], "config.json")) for k in missing]
@@ -117,8 +143,10 @@ def ensure_runs(s: Setup, env: str, algo: str, seeds: Sequence[int], epsilons: S
         groups = [[k] for k in missing]
     for group in groups:
         resume = os.path.exists(os.path.join(paths[group[0]], "config.json"))
-        print(f"training {len(group)} run(s) together: {', '.join(os.path.basename(paths[k]) for k in group)}",
-              file=sys.stderr)
+        print(
+            f"training {len(group)} run(s) together: {', '.join(os.path.basename(paths[k]) for k in group)}",
+            file=sys.stderr,
+        )
         train_runs([configs[k] for k in group], [paths[k] for k in group], resume=resume)
     return {eps: [paths[(eps, seed)] for seed in seeds] for eps in epsilons}
 
@@ -126,8 +154,10 @@ def ensure_runs(s: Setup, env: str, algo: str, seeds: Sequence[int], epsilons: S
 def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
     """The run directories of the chosen baselines (label -> one per seed, seeds trained together); DR
     randomises ``params``."""
-    return {algo_label(preset(env, s.preset, algo=b)): ensure_runs(s, env, b, s.seeds, params=params)[None]
-            for b in s.baselines}
+    return {
+        algo_label(preset(env, s.preset, algo=b)): ensure_runs(s, env, b, s.seeds, params=params)[None]
+        for b in s.baselines
+    }
 
 
 def wr2l_label(env: str, preset_name: str, epsilon: float | None) -> str:
@@ -142,8 +172,14 @@ def evaluate_groups(
     import jax
 
     paths = [p for ps in groups.values() for p in ps]
-    evaluations = evaluate_runs([load_run(p) for p in paths], build, jax.random.PRNGKey(seed),
-                                episodes=s.size.episodes, max_steps=s.size.max_steps, progress=True)
+    evaluations = evaluate_runs(
+        [load_run(p) for p in paths],
+        build,
+        jax.random.PRNGKey(seed),
+        episodes=s.size.episodes,
+        max_steps=s.size.max_steps,
+        progress=True,
+    )
     by_path = dict(zip(paths, evaluations, strict=True))
     return {label: [by_path[p] for p in ps] for label, ps in groups.items()}
 

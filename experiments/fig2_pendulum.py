@@ -31,10 +31,19 @@ from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 def main() -> None:
     p = parser(__doc__, smoke_seeds=2)
-    p.add_argument("--env", choices=("cartpole", "inverted_pendulum"), default=None,
-                   help="default inverted_pendulum for paper, cartpole for smoke")
-    p.add_argument("--epsilons", nargs="+", type=float, default=None,
-                   help="ε of WR²L, one group each, all trained as one vmapped program (default: the preset's)")
+    p.add_argument(
+        "--env",
+        choices=("cartpole", "inverted_pendulum"),
+        default=None,
+        help="default inverted_pendulum for paper, cartpole for smoke",
+    )
+    p.add_argument(
+        "--epsilons",
+        nargs="+",
+        type=float,
+        default=None,
+        help="ε of WR²L, one group each, all trained as one vmapped program (default: the preset's)",
+    )
     args = p.parse_args()
     s = setup(args, smoke_seeds=2)
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
@@ -43,13 +52,20 @@ def main() -> None:
     groups |= baseline_groups(s, env, "1d")
     sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
     png = f"fig2_{env}_pole_length.png"
-    results = evaluate_and_plot(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png,
-                                f"{env}: pole length")
-    notes = (f"{env}, preset `{s.preset}`, pole length {sweep.low}–{sweep.high} m ({sweep.num} systems), "
-             f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
-             f"Mean ± std over seeds. Plot: `{png}`.")
-    write_markdown(os.path.join(s.out, f"fig2_{env}.md"), "Fig. 2: pole length", notes,
-                   [(f"{env} pole length sweep", table_rows(results))])
+    results = evaluate_and_plot(
+        groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png, f"{env}: pole length"
+    )
+    notes = (
+        f"{env}, preset `{s.preset}`, pole length {sweep.low}–{sweep.high} m ({sweep.num} systems), "
+        f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+        f"Mean ± std over seeds. Plot: `{png}`."
+    )
+    write_markdown(
+        os.path.join(s.out, f"fig2_{env}.md"),
+        "Fig. 2: pole length",
+        notes,
+        [(f"{env} pole length sweep", table_rows(results))],
+    )
 
 
 if __name__ == "__main__":

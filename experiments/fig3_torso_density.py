@@ -37,15 +37,20 @@ def main() -> None:
     sweep = Sweep("torso.density", 500.0, 3000.0, s.size.points)
     sections = []
     for env in envs:
-        groups = {wr2l_label(env, s.preset, None): ensure_runs(s, env, "wr2l", s.seeds, params="1d")[None],
-                  **baseline_groups(s, env, "1d")}
+        groups = {
+            wr2l_label(env, s.preset, None): ensure_runs(s, env, "wr2l", s.seeds, params="1d")[None],
+            **baseline_groups(s, env, "1d"),
+        }
         png = f"fig3_{env}_torso_density.png"
-        results = evaluate_and_plot(groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png,
-                                    f"{env}: torso density")
+        results = evaluate_and_plot(
+            groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png, f"{env}: torso density"
+        )
         sections.append((f"{env} (plot `{png}`)", table_rows(results)))
-    notes = (f"Preset `{s.preset}`; torso density {sweep.low:g}–{sweep.high:g} kg/m³ ({sweep.num} systems), "
-             f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
-             f"Mean ± std over seeds.")
+    notes = (
+        f"Preset `{s.preset}`; torso density {sweep.low:g}–{sweep.high:g} kg/m³ ({sweep.num} systems), "
+        f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+        f"Mean ± std over seeds."
+    )
     write_markdown(os.path.join(s.out, "fig3_torso_density.md"), "Fig. 3: torso density", notes, sections)
 
 

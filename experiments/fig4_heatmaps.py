@@ -35,9 +35,12 @@ RANGE = (0.25, 1.75)  # relative to φ0, both axes
 def _systems(points: int):
     def build(task, phi0):
         ref = task.parameters(["torso.density", "ground.friction"]).vector(
-            {k: v for k, v in phi0.items() if k in ("torso.density", "ground.friction")})
-        sweeps = [Sweep(name, RANGE[0] * r, RANGE[1] * r, points)
-                  for name, r in zip(("torso.density", "ground.friction"), ref, strict=True)]
+            {k: v for k, v in phi0.items() if k in ("torso.density", "ground.friction")}
+        )
+        sweeps = [
+            Sweep(name, RANGE[0] * r, RANGE[1] * r, points)
+            for name, r in zip(("torso.density", "ground.friction"), ref, strict=True)
+        ]
         return sweep_systems(task, sweeps, phi0)
 
     return build
@@ -45,10 +48,20 @@ def _systems(points: int):
 
 def main() -> None:
     p = parser(__doc__)
-    p.add_argument("--envs", nargs="+", choices=tuple(PAPER_EPSILONS), default=None,
-                   help="default all three for paper, hopper for smoke")
-    p.add_argument("--epsilons", nargs="+", type=float, default=None,
-                   help="ε of WR²L for every task (default: the paper's per task; smoke: its first)")
+    p.add_argument(
+        "--envs",
+        nargs="+",
+        choices=tuple(PAPER_EPSILONS),
+        default=None,
+        help="default all three for paper, hopper for smoke",
+    )
+    p.add_argument(
+        "--epsilons",
+        nargs="+",
+        type=float,
+        default=None,
+        help="ε of WR²L for every task (default: the paper's per task; smoke: its first)",
+    )
     args = p.parse_args()
     s = setup(args)
     envs = args.envs or (tuple(PAPER_EPSILONS) if s.preset == "paper" else ("hopper",))
@@ -59,12 +72,13 @@ def main() -> None:
         for eps, paths in ensure_runs(s, env, "wr2l", s.seeds, epsilons, params="2d").items():
             groups[wr2l_label(env, s.preset, eps)] = paths
         name = f"fig4_{env}_density_friction.png"
-        results = evaluate_and_plot(groups, _systems(s.size.points), s, name,
-                                    f"{env}: torso density × ground friction")
+        results = evaluate_and_plot(groups, _systems(s.size.points), s, name, f"{env}: torso density × ground friction")
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
-    notes = (f"Preset `{s.preset}`; each axis {RANGE[0]}–{RANGE[1]}× φ0 ({s.size.points}² systems), "
-             f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
-             f"Mean ± std over seeds; heat maps show the mean over seeds.")
+    notes = (
+        f"Preset `{s.preset}`; each axis {RANGE[0]}–{RANGE[1]}× φ0 ({s.size.points}² systems), "
+        f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+        f"Mean ± std over seeds; heat maps show the mean over seeds."
+    )
     write_markdown(os.path.join(s.out, "fig4_heatmaps.md"), "Fig. 4: torso density × friction", notes, sections)
 
 

@@ -41,14 +41,18 @@ def main() -> None:
             **baseline_groups(s, env, "high"),
         }
         name = f"fig5_{env}_random_high.png"
-        results = evaluate_and_plot(groups, build, s, name,
-                                    f"{env}: {num} random systems over the high set (±{args.scale:g} relative)")
+        results = evaluate_and_plot(
+            groups, build, s, name, f"{env}: {num} random systems over the high set (±{args.scale:g} relative)"
+        )
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
-    notes = (f"Preset `{s.preset}`; {num} random systems, every `high` parameter φ0·(1 + {args.scale:g}·U[-1, 1]) "
-             f"clipped to its bounds (seed {args.systems_seed}), {s.size.episodes} episodes of at most "
-             f"{s.size.max_steps} steps per system, deterministic policies. Mean ± std over seeds.")
-    write_markdown(os.path.join(s.out, "fig5_random_systems.md"), "Fig. 5: random high-dimensional systems", notes,
-                   sections)
+    notes = (
+        f"Preset `{s.preset}`; {num} random systems, every `high` parameter φ0·(1 + {args.scale:g}·U[-1, 1]) "
+        f"clipped to its bounds (seed {args.systems_seed}), {s.size.episodes} episodes of at most "
+        f"{s.size.max_steps} steps per system, deterministic policies. Mean ± std over seeds."
+    )
+    write_markdown(
+        os.path.join(s.out, "fig5_random_systems.md"), "Fig. 5: random high-dimensional systems", notes, sections
+    )
 
 
 if __name__ == "__main__":

@@ -50,8 +50,7 @@ def compare(task_name: str, set_name: str, samples: int, sigma: float, bucket: t
     trainer = make_train(dataclasses.replace(config, wr2l=wr2l))
     k_bucket, k_hessian = jax.random.split(jax.random.PRNGKey(0))
     data = jax.jit(trainer.collect_bucket)(k_bucket)
-    exact, gn_compile, gn_run = _timed(
-        lambda b: trainer.hessian(b, k_hessian), data)
+    exact, gn_compile, gn_run = _timed(lambda b: trainer.hessian(b, k_hessian), data)
     zo_trainer = make_train(dataclasses.replace(config, wr2l=dataclasses.replace(wr2l, hessian="zero_order")))
     estimate, zo_compile, zo_run = _timed(lambda b: zo_trainer.hessian(b, k_hessian), data)
     exact, estimate = np.asarray(exact, np.float64), np.asarray(estimate, np.float64)
@@ -62,9 +61,15 @@ def compare(task_name: str, set_name: str, samples: int, sigma: float, bucket: t
     ratio = np.linalg.eigvalsh(root_inv @ exact @ root_inv)
     names = trainer.parameterization.names
     return {
-        "task": task_name, "set": set_name, "d": len(names), "params": list(names),
-        "bucket": [wr2l.bucket_envs, wr2l.bucket_steps], "samples": samples, "sigma": sigma,
-        "eig_gauss_newton": np.linalg.eigvalsh(exact).tolist(), "eig_zero_order": np.linalg.eigvalsh(estimate).tolist(),
+        "task": task_name,
+        "set": set_name,
+        "d": len(names),
+        "params": list(names),
+        "bucket": [wr2l.bucket_envs, wr2l.bucket_steps],
+        "samples": samples,
+        "sigma": sigma,
+        "eig_gauss_newton": np.linalg.eigvalsh(exact).tolist(),
+        "eig_zero_order": np.linalg.eigvalsh(estimate).tolist(),
         "relative_difference": float(np.linalg.norm(estimate - exact) / np.linalg.norm(exact)),
         "zero_order_floored": int(pd.num_floored),
         "true_w_on_zero_order_boundary": [float(ratio.min()), float(ratio.max())],
@@ -75,14 +80,16 @@ def compare(task_name: str, set_name: str, samples: int, sigma: float, bucket: t
 
 
 def markdown(rows: list[dict], device: str) -> str:
-    lines = ["# H0: exact Gauss–Newton vs the zero-order estimate (Prop. 2)\n",
-             f"Device: {device}. Raw state scale; bucket and samples per row; σ = {rows[0]['sigma']:g}. "
-             "`true W on the estimate's boundary` is the range of the exact W (in units of ε) where the estimated "
-             "ball says W = ε (1 is the intended ball). `eps_25`: the ε whose ball reaches ±25 % of the first "
-             "parameter alone.\n",
-             "| task | set | d | bucket | samples | λ range (GN) | λ range (ZO) | rel. diff. | ZO floored | true W on "
-             "the ZO boundary (×ε) | GN compile / run s | ZO compile / run s | eps_25 |",
-             "|---|---|---:|---|---:|---|---|---:|---:|---|---|---|---:|"]
+    lines = [
+        "# H0: exact Gauss–Newton vs the zero-order estimate (Prop. 2)\n",
+        f"Device: {device}. Raw state scale; bucket and samples per row; σ = {rows[0]['sigma']:g}. "
+        "`true W on the estimate's boundary` is the range of the exact W (in units of ε) where the estimated "
+        "ball says W = ε (1 is the intended ball). `eps_25`: the ε whose ball reaches ±25 % of the first "
+        "parameter alone.\n",
+        "| task | set | d | bucket | samples | λ range (GN) | λ range (ZO) | rel. diff. | ZO floored | true W on "
+        "the ZO boundary (×ε) | GN compile / run s | ZO compile / run s | eps_25 |",
+        "|---|---|---:|---|---:|---|---|---:|---:|---|---|---|---:|",
+    ]
     for r in rows:
         gn, zo = r["eig_gauss_newton"], r["eig_zero_order"]
         lo, hi = r["true_w_on_zero_order_boundary"]
@@ -91,7 +98,8 @@ def markdown(rows: list[dict], device: str) -> str:
             f"{gn[0]:.3g} – {gn[-1]:.3g} | {zo[0]:.3g} – {zo[-1]:.3g} | {r['relative_difference']:.3f} | "
             f"{r['zero_order_floored']} | {lo:.3g} – {hi:.3g} | {r['gauss_newton_s']['compile']:.1f} / "
             f"{r['gauss_newton_s']['run']:.3f} | {r['zero_order_s']['compile']:.1f} / {r['zero_order_s']['run']:.3f}"
-            f" | {r['eps_25']:.4g} |")
+            f" | {r['eps_25']:.4g} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -117,9 +125,12 @@ def main() -> None:
             seen.add((task_name, names))
             rows.append(compare(task_name, set_name, args.samples, args.sigma, args.bucket))
             r = rows[-1]
-            print(f"{task_name:18s} {set_name:5s} d={r['d']:2d}  rel. diff {r['relative_difference']:.3f}  "
-                  f"true W on ZO boundary {r['true_w_on_zero_order_boundary'][0]:.3g}–"
-                  f"{r['true_w_on_zero_order_boundary'][1]:.3g} ε  eps_25 {r['eps_25']:.4g}", flush=True)
+            print(
+                f"{task_name:18s} {set_name:5s} d={r['d']:2d}  rel. diff {r['relative_difference']:.3f}  "
+                f"true W on ZO boundary {r['true_w_on_zero_order_boundary'][0]:.3g}–"
+                f"{r['true_w_on_zero_order_boundary'][1]:.3g} ε  eps_25 {r['eps_25']:.4g}",
+                flush=True,
+            )
             with open(os.path.join(args.out, "h0_compare.json"), "w") as f:
                 json.dump({"device": device, "jax": jax.__version__, "rows": rows}, f, indent=2)
             with open(os.path.join(args.out, "h0_compare.md"), "w") as f:

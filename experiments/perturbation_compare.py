@@ -33,32 +33,54 @@ def compare_run(path: str, iterations: int, repeats: int, episodes: int) -> list
     run = load_run(path)
     rows = []
     for perturbation, sigma in SETTINGS:
-        wr2l = dataclasses.replace(run.config.wr2l, perturbation=perturbation, sigma=sigma,
-                                   adversary_iterations=iterations)
+        wr2l = dataclasses.replace(
+            run.config.wr2l, perturbation=perturbation, sigma=sigma, adversary_iterations=iterations
+        )
         trainer = make_train(dataclasses.replace(run.config, wr2l=wr2l))
         state = restore_checkpoint(path, jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
         state = state.replace(x=jnp.zeros_like(state.x))
-        score = return_objective(trainer.task, trainer.parameterization, trainer.coords,
-                                 trainer.ppo.act_fn(state.ppo, False), num_episodes=episodes,
-                                 max_steps=wr2l.episode_steps)
+        score = return_objective(
+            trainer.task,
+            trainer.parameterization,
+            trainer.coords,
+            trainer.ppo.act_fn(state.ppo, False),
+            num_episodes=episodes,
+            max_steps=wr2l.episode_steps,
+        )
 
         @jax.jit
         def one(key, state=state, trainer=trainer, score=score):
             adversary = trainer.phase_one(state, key)
-            return (adversary.x, score(adversary.x, jax.random.fold_in(key, 10_000)),
-                    trainer.wasserstein(state.bucket)(adversary.x))
+            return (
+                adversary.x,
+                score(adversary.x, jax.random.fold_in(key, 10_000)),
+                trainer.wasserstein(state.bucket)(adversary.x),
+            )
 
         xs, returns, measured = jax.vmap(one)(jax.random.split(jax.random.PRNGKey(1), repeats))
         phi = np.asarray(jax.vmap(trainer.coords.to_physical)(xs))[:, 0]
-        rows.append({"run": os.path.basename(path), "epsilon": float(state.epsilon), "perturbation": perturbation,
-                     "sigma": sigma, "return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
-                     "phi_mean": float(np.mean(phi)), "phi_std": float(np.std(phi)),
-                     "w_measured_mean": float(np.mean(measured)), "repeats": repeats, "iterations": iterations,
-                     "episodes": episodes})
+        rows.append(
+            {
+                "run": os.path.basename(path),
+                "epsilon": float(state.epsilon),
+                "perturbation": perturbation,
+                "sigma": sigma,
+                "return_mean": float(np.mean(returns)),
+                "return_std": float(np.std(returns)),
+                "phi_mean": float(np.mean(phi)),
+                "phi_std": float(np.std(phi)),
+                "w_measured_mean": float(np.mean(measured)),
+                "repeats": repeats,
+                "iterations": iterations,
+                "episodes": episodes,
+            }
+        )
         r = rows[-1]
-        print(f"{r['run']:48s} {perturbation:9s} σ={sigma:<5g} J(worst) {r['return_mean']:8.1f} ± "
-              f"{r['return_std']:6.1f}  φ {r['phi_mean']:.3f} ± {r['phi_std']:.3f}  W {r['w_measured_mean']:.3g}",
-              flush=True)
+        print(
+            f"{r['run']:48s} {perturbation:9s} σ={sigma:<5g} J(worst) {r['return_mean']:8.1f} ± "
+            f"{r['return_std']:6.1f}  φ {r['phi_mean']:.3f} ± {r['phi_std']:.3f}  W {r['w_measured_mean']:.3g}",
+            flush=True,
+        )
     return rows
 
 
@@ -75,11 +97,15 @@ def main() -> None:
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "perturbation_compare.json"), "w") as f:
         json.dump(rows, f, indent=2)
-    lines = ["| run | ε | samples | σ | J at the worst case found | φ found | measured W |",
-             "|---|---:|---|---:|---|---|---:|"]
-    lines += [f"| {r['run']} | {r['epsilon']:g} | {r['perturbation']} | {r['sigma']:g} | {r['return_mean']:.1f} ± "
-              f"{r['return_std']:.1f} | {r['phi_mean']:.3f} ± {r['phi_std']:.3f} | {r['w_measured_mean']:.3g} |"
-              for r in rows]
+    lines = [
+        "| run | ε | samples | σ | J at the worst case found | φ found | measured W |",
+        "|---|---:|---|---:|---|---|---:|",
+    ]
+    lines += [
+        f"| {r['run']} | {r['epsilon']:g} | {r['perturbation']} | {r['sigma']:g} | {r['return_mean']:.1f} ± "
+        f"{r['return_std']:.1f} | {r['phi_mean']:.3f} ± {r['phi_std']:.3f} | {r['w_measured_mean']:.3g} |"
+        for r in rows
+    ]
     with open(os.path.join(args.out, "perturbation_compare.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 

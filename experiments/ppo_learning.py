@@ -37,8 +37,9 @@ def _programs(ppo, model, per_chunk: int):
     return init, run, evaluate
 
 
-def learn(task_name: str, seeds: list[int], budget: int, chunks: int, profile: str, max_train_s: float | None,
-          on_chunk=None) -> dict:
+def learn(
+    task_name: str, seeds: list[int], budget: int, chunks: int, profile: str, max_train_s: float | None, on_chunk=None
+) -> dict:
     """Train ``seeds`` of PPO at φ0 on ``task_name`` in one vmapped program; returns the curves and timings."""
     task = make(task_name) if task_name.startswith("cartpole") else make(task_name, profile=profile)
     config = default_config(task_name, "gpu")
@@ -53,9 +54,18 @@ def learn(task_name: str, seeds: list[int], budget: int, chunks: int, profile: s
     chunk_keys = jax.vmap(lambda k: jax.random.fold_in(k, 0))(keys)
     run = run.lower(state, chunk_keys).compile()
     compile_s = time.perf_counter() - t0
-    result = {"task": task_name, "seeds": list(seeds), "compile_s": compile_s, "batch": config.static.batch_size,
-              "worlds_per_seed": config.static.num_envs, "iterations_per_chunk": per_chunk, "budget": budget,
-              "curve": [], "train_s": 0.0, "stopped_by": "budget"}
+    result = {
+        "task": task_name,
+        "seeds": list(seeds),
+        "compile_s": compile_s,
+        "batch": config.static.batch_size,
+        "worlds_per_seed": config.static.num_envs,
+        "iterations_per_chunk": per_chunk,
+        "budget": budget,
+        "curve": [],
+        "train_s": 0.0,
+        "stopped_by": "budget",
+    }
     for c in range(chunks):
         t0 = time.perf_counter()
         state, _ = run(state, jax.vmap(lambda k, c=c: jax.random.fold_in(k, c))(keys))
@@ -64,11 +74,20 @@ def learn(task_name: str, seeds: list[int], budget: int, chunks: int, profile: s
         eval_keys = jax.vmap(lambda k, c=c: jax.random.fold_in(k, 1000 + c))(keys)
         returns = np.asarray(evaluate(state, eval_keys))  # [S, episodes]
         steps = int(np.asarray(state.env_steps)[0])
-        result["curve"].append({"env_steps": steps, "return_mean": returns.mean(axis=1).tolist(),
-                                "return_std": returns.std(axis=1).tolist(), "train_s": result["train_s"]})
+        result["curve"].append(
+            {
+                "env_steps": steps,
+                "return_mean": returns.mean(axis=1).tolist(),
+                "return_std": returns.std(axis=1).tolist(),
+                "train_s": result["train_s"],
+            }
+        )
         total_sps = steps * len(seeds) / result["train_s"]
-        print(f"{task_name}: {steps:>11,d} steps/seed  returns {_fmt(returns.mean(axis=1))}"
-              f"  {total_sps:11,.0f} env-steps/s (all seeds)", flush=True)
+        print(
+            f"{task_name}: {steps:>11,d} steps/seed  returns {_fmt(returns.mean(axis=1))}"
+            f"  {total_sps:11,.0f} env-steps/s (all seeds)",
+            flush=True,
+        )
         if on_chunk is not None:
             on_chunk(_finish(result, seeds))
         if max_train_s is not None and result["train_s"] >= max_train_s and c < chunks - 1:
@@ -83,8 +102,12 @@ def _fmt(values) -> str:
 
 def _finish(result: dict, seeds: list[int]) -> dict:
     last = result["curve"][-1]
-    return {**result, "final_return": last["return_mean"], "env_steps": last["env_steps"],
-            "env_steps_per_s": last["env_steps"] * len(seeds) / result["train_s"]}
+    return {
+        **result,
+        "final_return": last["return_mean"],
+        "env_steps": last["env_steps"],
+        "env_steps_per_s": last["env_steps"] * len(seeds) / result["train_s"],
+    }
 
 
 def plot(results: list[dict], out: str) -> None:
@@ -99,8 +122,11 @@ def plot(results: list[dict], out: str) -> None:
         steps = [p["env_steps"] for p in r["curve"]]
         for i, seed in enumerate(r["seeds"]):
             ax.plot(steps, [p["return_mean"][i] for p in r["curve"]], marker=".", label=f"seed {seed}")
-        ax.set(title=f"PPO on {r['task']} at φ0 ({r['train_s']:.0f} s of training)", xlabel="env steps per seed",
-               ylabel=f"return ({EVAL_EPISODES} episodes, deterministic)")
+        ax.set(
+            title=f"PPO on {r['task']} at φ0 ({r['train_s']:.0f} s of training)",
+            xlabel="env steps per seed",
+            ylabel=f"return ({EVAL_EPISODES} episodes, deterministic)",
+        )
         ax.legend()
         fig.tight_layout()
         fig.savefig(os.path.join(out, f"ppo_{r['task']}.png"), dpi=110)
@@ -116,8 +142,9 @@ def main() -> None:
     parser.add_argument("--max-train-s", type=float, default=None, help="stop a task once its training passes this")
     parser.add_argument("--profile", default="fast")
     parser.add_argument("--out", default=os.environ.get("OUT", "."))
-    parser.add_argument("--plot", metavar="JSON", default=None,
-                        help="only draw the plots of an existing ppo_learning.json into --out")
+    parser.add_argument(
+        "--plot", metavar="JSON", default=None, help="only draw the plots of an existing ppo_learning.json into --out"
+    )
     args = parser.parse_args()
     if args.plot:
         with open(args.plot) as f:
@@ -144,9 +171,12 @@ def main() -> None:
     except ImportError as err:  # a machine without matplotlib still returns the numbers
         print(f"plots skipped ({err}); draw them with --plot ppo_learning.json", flush=True)
     for r in done:
-        print(f"{r['task']:18s} seeds {r['seeds']}  returns {_fmt(r['final_return'])}  after "
-              f"{r['env_steps']:,d} steps/seed  {r['train_s']:6.0f} s  {r['env_steps_per_s']:10,.0f} env-steps/s "
-              f"(all seeds)  compile {r['compile_s']:.0f} s", flush=True)
+        print(
+            f"{r['task']:18s} seeds {r['seeds']}  returns {_fmt(r['final_return'])}  after "
+            f"{r['env_steps']:,d} steps/seed  {r['train_s']:6.0f} s  {r['env_steps_per_s']:10,.0f} env-steps/s "
+            f"(all seeds)  compile {r['compile_s']:.0f} s",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -32,18 +32,27 @@ def measure(args: argparse.Namespace, devices: int) -> dict:
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     chunk = jax.jit(trainer.train_chunk)
     train_s, _ = median_seconds(chunk, (state,), args.repeats)
-    simulated = config.env_steps_per_outer + trainer.eval_env_steps + \
-        config.wr2l.adversary_iterations * trainer.adversary_steps_per_iteration  # Phase I at its iteration cap
+    simulated = (
+        config.env_steps_per_outer
+        + trainer.eval_env_steps
+        + config.wr2l.adversary_iterations * trainer.adversary_steps_per_iteration
+    )  # Phase I at its iteration cap
 
     systems = random_systems(trainer.task, args.systems, "2d", 0.5, 0, dict(config.phi0))
-    evaluator = Evaluator(trainer.task, systems.parameterization, deterministic_act(trainer.ppo), args.episodes,
-                          args.max_steps, mesh)
+    evaluator = Evaluator(
+        trainer.task, systems.parameterization, deterministic_act(trainer.ppo), args.episodes, args.max_steps, mesh
+    )
     run_eval = lambda: evaluator(state.ppo, systems.phis, systems.reference, jax.random.PRNGKey(1))  # noqa: E731
     eval_s, _ = median_seconds(run_eval, (), 1)
     eval_steps = (args.systems + 1) * args.episodes * args.max_steps  # φ0 rides along
-    return {"devices": devices, "train_outer_s": train_s, "train_env_steps_per_s": config.env_steps_per_outer / train_s,
-            "train_simulated_steps_per_s": simulated / train_s, "eval_s": eval_s,
-            "eval_env_steps_per_s": eval_steps / eval_s}
+    return {
+        "devices": devices,
+        "train_outer_s": train_s,
+        "train_env_steps_per_s": config.env_steps_per_outer / train_s,
+        "train_simulated_steps_per_s": simulated / train_s,
+        "eval_s": eval_s,
+        "eval_env_steps_per_s": eval_steps / eval_s,
+    }
 
 
 def main() -> None:
@@ -69,11 +78,17 @@ def main() -> None:
         rows.append(measure(args, n))
         base = rows[0]
         for key in ("train_env_steps_per_s", "eval_env_steps_per_s"):
-            rows[-1][key.replace("env_steps_per_s", "efficiency")] = \
-                rows[-1][key] / (n / base["devices"] * base[key])
+            rows[-1][key.replace("env_steps_per_s", "efficiency")] = rows[-1][key] / (n / base["devices"] * base[key])
         print(json.dumps(rows[-1]), flush=True)
-    result = {"env": args.env, "quick": quick, "device_kind": jax.devices()[0].device_kind, "systems": args.systems,
-              "episodes": args.episodes, "max_steps": args.max_steps, "rows": rows}
+    result = {
+        "env": args.env,
+        "quick": quick,
+        "device_kind": jax.devices()[0].device_kind,
+        "systems": args.systems,
+        "episodes": args.episodes,
+        "max_steps": args.max_steps,
+        "rows": rows,
+    }
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "scaling.json"), "w") as f:
         json.dump(result, f, indent=2)

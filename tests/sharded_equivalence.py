@@ -46,12 +46,17 @@ def run(mesh) -> tuple[dict[str, np.ndarray], dict]:
     sampled = lambda ppo_state, obs, key: trainer.ppo.act_fn(ppo_state, deterministic=False)(obs, key)  # noqa: E731
     evaluator = Evaluator(trainer.task, systems.parameterization, sampled, EPISODES, MAX_STEPS, mesh)
     result = evaluator(state.ppo, systems.phis, systems.reference, jax.random.PRNGKey(1))
-    leaves = {jax.tree_util.keystr(p): np.asarray(v) for p, v in
-              jax.tree_util.tree_leaves_with_path({"state": state, "metrics": metrics}) if np.size(v)}
+    leaves = {
+        jax.tree_util.keystr(p): np.asarray(v)
+        for p, v in jax.tree_util.tree_leaves_with_path({"state": state, "metrics": metrics})
+        if np.size(v)
+    }
     leaves |= {"eval.returns": result.returns, "eval.nominal": result.nominal, "eval.lengths": result.lengths}
-    layouts = {"worlds": layout(state.ppo.rollout.env.obs),
-               "params": layout(jax.tree.leaves(state.ppo.params)[0]),
-               "x": layout(state.x)}
+    layouts = {
+        "worlds": layout(state.ppo.rollout.env.obs),
+        "params": layout(jax.tree.leaves(state.ppo.params)[0]),
+        "x": layout(state.x),
+    }
     if mesh is not None:
         with sharding.use_mesh(mesh):
             phis = sharding.shard_batch(jnp.asarray(np.repeat(systems.phis[:1], 4, axis=0)))
@@ -74,22 +79,25 @@ def errors(out: str) -> dict[str, str]:
     """The messages of the configurations that cannot be split (raised before anything compiles)."""
     task = make_train(CONFIG).task
     systems = sweep_systems(task, [Sweep("pole.length", 0.6, 1.4, 6)])
-    evaluator = Evaluator(task, systems.parameterization, lambda params, obs, key: jnp.zeros(1), 1, 1,
-                          sharding.make_mesh(4))
+    evaluator = Evaluator(
+        task, systems.parameterization, lambda params, obs, key: jnp.zeros(1), 1, 1, sharding.make_mesh(4)
+    )
     messages = {}
     for name, call in {
         "too_many_devices": lambda: sharding.make_mesh(5),
         "worlds_indivisible": lambda: make_train(CONFIG, sharding.make_mesh(3)),
-        "chunk_indivisible": lambda: evaluator((), systems.phis, systems.reference, jax.random.PRNGKey(0),
-                                               chunk_size=3),
+        "chunk_indivisible": lambda: evaluator(
+            (), systems.phis, systems.reference, jax.random.PRNGKey(0), chunk_size=3
+        ),
     }.items():
         try:
             call()
             messages[name] = ""
         except ValueError as err:
             messages[name] = str(err)
-    messages["cli_rc"] = main(["train", "--env", "cartpole", "--preset", "smoke", "--devices", "5",
-                               "--out", os.path.join(out, "cli")])
+    messages["cli_rc"] = main(
+        ["train", "--env", "cartpole", "--preset", "smoke", "--devices", "5", "--out", os.path.join(out, "cli")]
+    )
     return messages
 
 
@@ -100,7 +108,11 @@ if __name__ == "__main__":
     sharded, layouts = run(mesh)
     np.savez(os.path.join(out, "single.npz"), **single)
     np.savez(os.path.join(out, "sharded.npz"), **sharded)
-    report = {"devices": len(jax.devices()), "layouts": layouts, "perturbation_shapes": perturbation_shapes(mesh),
-              "errors": errors(out)}
+    report = {
+        "devices": len(jax.devices()),
+        "layouts": layouts,
+        "perturbation_shapes": perturbation_shapes(mesh),
+        "errors": errors(out),
+    }
     with open(os.path.join(out, "report.json"), "w") as f:
         json.dump(report, f, indent=2)

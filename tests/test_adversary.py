@@ -60,13 +60,21 @@ def box_minimiser(hessian, grad, epsilon, low, high):
     hessian, grad = np.asarray(hessian, np.float64), np.asarray(grad, np.float64)
     low = np.array([-np.inf if v is None else v for v in low], np.float64)
     high = np.array([np.inf if v is None else v for v in high], np.float64)
-    ellipsoid = scipy.optimize.NonlinearConstraint(lambda x: 0.5 * x @ hessian @ x, -np.inf, epsilon,
-                                                   jac=lambda x: hessian @ x, hess=lambda x, v: v[0] * hessian)
+    ellipsoid = scipy.optimize.NonlinearConstraint(
+        lambda x: 0.5 * x @ hessian @ x, -np.inf, epsilon, jac=lambda x: hessian @ x, hess=lambda x, v: v[0] * hessian
+    )
     start = np.clip(np.zeros(len(grad)), low, high)
     no_curvature = lambda x: np.zeros((len(x), len(x)))  # noqa: E731
-    result = scipy.optimize.minimize(lambda x: grad @ x, start, jac=lambda x: grad, hess=no_curvature,
-                                     method="trust-constr", bounds=scipy.optimize.Bounds(low, high),
-                                     constraints=[ellipsoid], options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000})
+    result = scipy.optimize.minimize(
+        lambda x: grad @ x,
+        start,
+        jac=lambda x: grad,
+        hess=no_curvature,
+        method="trust-constr",
+        bounds=scipy.optimize.Bounds(low, high),
+        constraints=[ellipsoid],
+        options={"gtol": 1e-12, "xtol": 1e-14, "maxiter": 5000},
+    )
     assert result.status in (1, 2), result.message
     return result.x
 
@@ -79,8 +87,7 @@ def test_a_parameter_on_its_bound_stays_there_and_the_others_reach_the_surface()
     target = box_constrained_target(grad, ball, EPSILON)
     assert float(target[0]) == 0.0
     np.testing.assert_allclose(ball.quadratic_distance(target), EPSILON, rtol=1e-5)
-    expected = box_minimiser(np.asarray(H0, np.float64), np.asarray(grad), EPSILON, [0.0, None, None],
-                                   [None] * 3)
+    expected = box_minimiser(np.asarray(H0, np.float64), np.asarray(grad), EPSILON, [0.0, None, None], [None] * 3)
     np.testing.assert_allclose(target, expected, atol=1e-4)
     # The old rule (shrink the whole step by the tightest coordinate) would have stalled at the center.
     assert float(jnp.linalg.norm(target)) > 0.1
@@ -94,8 +101,13 @@ def test_box_constrained_target_equals_slsqp_when_bounds_bind(seed):
     rng = np.random.default_rng(seed)
     low, high = -reach * rng.uniform(0.0, 1.2, d), reach * rng.uniform(0.0, 1.2, d)
     expected = box_minimiser(hessian, grad, epsilon, low, high)
-    ball = WassersteinBall(jnp.zeros(d), jnp.asarray(hessian, jnp.float32), jnp.asarray(np.linalg.inv(hessian),
-                           jnp.float32), jnp.asarray(low, jnp.float32), jnp.asarray(high, jnp.float32))
+    ball = WassersteinBall(
+        jnp.zeros(d),
+        jnp.asarray(hessian, jnp.float32),
+        jnp.asarray(np.linalg.inv(hessian), jnp.float32),
+        jnp.asarray(low, jnp.float32),
+        jnp.asarray(high, jnp.float32),
+    )
     target = np.asarray(jax.jit(box_constrained_target)(jnp.asarray(grad, jnp.float32), ball, epsilon))
     assert np.all(target >= low - 1e-5) and np.all(target <= high + 1e-5)
     assert 0.5 * target @ hessian @ target <= epsilon * (1 + 1e-4)

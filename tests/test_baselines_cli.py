@@ -21,8 +21,10 @@ FILES = ("config.json", "metrics.jsonl", "summary.json", "curves.png", "phi.png"
 @pytest.fixture(scope="module")
 def ppo_summary(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("ppo") / "run")
-    assert main(["--no-compile-cache", "train", "--env", "cartpole", "--algo", "ppo", "--preset", "smoke",
-                 "--out", out]) == 0
+    assert (
+        main(["--no-compile-cache", "train", "--env", "cartpole", "--algo", "ppo", "--preset", "smoke", "--out", out])
+        == 0
+    )
     with open(os.path.join(out, "summary.json")) as f:
         return json.load(f)
 
@@ -31,8 +33,24 @@ def ppo_summary(tmp_path_factory):
 def test_train_writes_a_complete_run_directory_and_the_policy_evaluates(algo, tmp_path, ppo_summary):
     out = str(tmp_path / algo)
     extra = {"pr-mdp": ["--alpha", "0.2"], "nr-mdp": ["--alpha", "0.2"], "rarl": ["--adv-force", "0.5"]}
-    assert main(["--no-compile-cache", "train", "--env", "cartpole", "--algo", algo, "--preset", "smoke",
-                 "--out", out, *extra.get(algo, [])]) == 0
+    assert (
+        main(
+            [
+                "--no-compile-cache",
+                "train",
+                "--env",
+                "cartpole",
+                "--algo",
+                algo,
+                "--preset",
+                "smoke",
+                "--out",
+                out,
+                *extra.get(algo, []),
+            ]
+        )
+        == 0
+    )
     for name in FILES:
         assert os.path.exists(os.path.join(out, name)), name
     with open(os.path.join(out, "summary.json")) as f:
@@ -48,7 +66,11 @@ def test_train_writes_a_complete_run_directory_and_the_policy_evaluates(algo, tm
         assert float(run.config.learner.hyper.alpha) == pytest.approx(0.2)
     if algo == "rarl":
         assert run.config.learner.adv_force == pytest.approx(0.5)
-    (evaluation,) = evaluate_runs([run], lambda task, phi0: sweep_systems(task, [Sweep("pole.length", 0.5, 1.5, 2)],
-                                                                          phi0),
-                                  jax.random.PRNGKey(0), episodes=2, max_steps=50)
+    (evaluation,) = evaluate_runs(
+        [run],
+        lambda task, phi0: sweep_systems(task, [Sweep("pole.length", 0.5, 1.5, 2)], phi0),
+        jax.random.PRNGKey(0),
+        episodes=2,
+        max_steps=50,
+    )
     assert np.all(np.isfinite(evaluation.result.mean)) and evaluation.meta["algo"] == algo

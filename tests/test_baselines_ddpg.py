@@ -30,8 +30,16 @@ from wr2l_jax.envs import make
 # One gradient step per iteration, so one iteration's target move is one Polyak step; the warm-up ends with the
 # first iteration's 4 transitions.
 TINY = DDPGConfig(
-    DDPGStatic(num_envs=2, num_steps=2, updates_per_iteration=1, minibatch_size=8, buffer_size=64, num_iterations=3,
-               actor_hidden=(16,), critic_hidden=(16,)),
+    DDPGStatic(
+        num_envs=2,
+        num_steps=2,
+        updates_per_iteration=1,
+        minibatch_size=8,
+        buffer_size=64,
+        num_iterations=3,
+        actor_hidden=(16,),
+        critic_hidden=(16,),
+    ),
     DDPGHyper(warmup_steps=4, tau=0.1),
 )
 
@@ -60,8 +68,13 @@ def iteration(ddpg, task):
 
 def _experience(rewards):
     n = len(rewards)
-    return replay.Experience(obs=jnp.zeros((n, 3)), action=jnp.zeros((n, 1)), reward=jnp.asarray(rewards, jnp.float32),
-                             next_obs=jnp.zeros((n, 3)), terminated=jnp.zeros(n))
+    return replay.Experience(
+        obs=jnp.zeros((n, 3)),
+        action=jnp.zeros((n, 1)),
+        reward=jnp.asarray(rewards, jnp.float32),
+        next_obs=jnp.zeros((n, 3)),
+        terminated=jnp.zeros(n),
+    )
 
 
 def test_replay_buffer_wraps_around_and_samples_only_written_rows():
@@ -117,8 +130,10 @@ def test_action_robust_with_alpha_zero_is_ddpg_exactly(kind, ddpg, iteration, ta
     for i in range(3):
         mixed, _ = robust_iteration(mixed, jax.random.key(10 + i))
     assert not np.array_equal(mixed.buffer.data.action, plain.buffer.data.action)
-    assert not np.allclose(jax.tree.leaves(mixed.adversary.params)[0], jax.tree.leaves(robust.init(
-        jax.random.key(4), task.base_model).adversary.params)[0])  # the adversary learnt
+    assert not np.allclose(
+        jax.tree.leaves(mixed.adversary.params)[0],
+        jax.tree.leaves(robust.init(jax.random.key(4), task.base_model).adversary.params)[0],
+    )  # the adversary learnt
 
 
 def test_vmap_over_seeds_equals_separate_runs(ddpg, iteration, task):
@@ -129,8 +144,9 @@ def test_vmap_over_seeds_equals_separate_runs(ddpg, iteration, task):
         state = ddpg.init(keys[i], task.base_model)
         for step_key in jax.random.split(keys[i], 3):
             state, _ = iteration(state, step_key)
-        chex.assert_trees_all_close(jax.tree.map(lambda x, i=i: x[i], states.params), state.params, rtol=1e-5,
-                                    atol=1e-6)
+        chex.assert_trees_all_close(
+            jax.tree.map(lambda x, i=i: x[i], states.params), state.params, rtol=1e-5, atol=1e-6
+        )
     assert not np.allclose(metrics["value_loss"][0], metrics["value_loss"][1])
 
 

@@ -16,8 +16,13 @@ import pytest
 from wr2l_jax.baselines import default_config, make_action_robust, make_ddpg, make_rarl, make_trpo
 from wr2l_jax.envs import make
 
-MAKERS = {"ddpg": make_ddpg, "pr-mdp": make_action_robust, "nr-mdp": make_action_robust, "trpo": make_trpo,
-          "rarl": make_rarl}
+MAKERS = {
+    "ddpg": make_ddpg,
+    "pr-mdp": make_action_robust,
+    "nr-mdp": make_action_robust,
+    "trpo": make_trpo,
+    "rarl": make_rarl,
+}
 CHUNKS = 10
 THRESHOLD = 450.0  # of the cart-pole's 500
 

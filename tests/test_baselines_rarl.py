@@ -17,8 +17,9 @@ from wr2l_jax.envs import make
 from wr2l_jax.ppo import PPOStatic
 from wr2l_jax.ppo.rollout import Transition
 
-TINY = RARLConfig(PPOStatic(num_envs=4, num_steps=16, num_minibatches=2, update_epochs=2, num_iterations=2),
-                  adv_force=2.0)
+TINY = RARLConfig(
+    PPOStatic(num_envs=4, num_steps=16, num_minibatches=2, update_epochs=2, num_iterations=2), adv_force=2.0
+)
 
 
 def test_forces_on_an_mjx_task_are_bounded_and_move_it():
@@ -66,8 +67,16 @@ def cartpole():
 def test_a_joint_rollout_splits_into_zero_sum_agent_batches():
     pair = lambda p, a: AgentPair(jnp.full((2, 3), p), jnp.full((2, 3), a))  # noqa: E731
     reward = jnp.arange(6.0).reshape(2, 3)
-    batch = Transition(obs=jnp.zeros((2, 3, 4)), action=pair(1.0, 2.0), log_prob=pair(3.0, 4.0), value=pair(5.0, 6.0),
-                       reward=reward, terminated=jnp.zeros((2, 3)), done=jnp.ones((2, 3)), next_value=pair(7.0, 8.0))
+    batch = Transition(
+        obs=jnp.zeros((2, 3, 4)),
+        action=pair(1.0, 2.0),
+        log_prob=pair(3.0, 4.0),
+        value=pair(5.0, 6.0),
+        reward=reward,
+        terminated=jnp.zeros((2, 3)),
+        done=jnp.ones((2, 3)),
+        next_value=pair(7.0, 8.0),
+    )
     protagonist, adversary = agent_batch(batch, "protagonist", 1.0), agent_batch(batch, "adversary", -1.0)
     for agent, values in ((protagonist, (1.0, 3.0, 5.0, 7.0)), (adversary, (2.0, 4.0, 6.0, 8.0))):
         for field, value in zip(("action", "log_prob", "value", "next_value"), values, strict=True):

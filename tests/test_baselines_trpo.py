@@ -24,8 +24,9 @@ from wr2l_jax.ppo.gae import gae_advantages
 from wr2l_jax.ppo.networks import GaussianActor
 from wr2l_jax.ppo.update import flatten_batch
 
-TINY = TRPOConfig(TRPOStatic(num_envs=4, num_steps=32, num_minibatches=2, update_epochs=2, num_iterations=3),
-                  TRPOHyper(max_kl=0.01))
+TINY = TRPOConfig(
+    TRPOStatic(num_envs=4, num_steps=32, num_minibatches=2, update_epochs=2, num_iterations=3), TRPOHyper(max_kl=0.01)
+)
 
 
 def test_conjugate_gradient_solves_a_known_spd_system():
@@ -119,8 +120,9 @@ def test_trpo_step_keeps_the_kl_bound_and_improves_the_surrogate(trpo, rollout, 
     state = state.replace(hyper=state.hyper.replace(max_kl=jnp.float32(max_kl)))  # traced: the same compile
     new, metrics = update(state, batch, jax.random.key(2))
     h = state.hyper
-    adv, targets = gae_advantages(batch.reward, batch.value, batch.next_value, batch.terminated, batch.done,
-                                  h.gamma, h.gae_lambda)
+    adv, targets = gae_advantages(
+        batch.reward, batch.value, batch.next_value, batch.terminated, batch.done, h.gamma, h.gae_lambda
+    )
     samples = flatten_batch(batch, adv, targets)
     adv = (samples.advantage - samples.advantage.mean()) / (samples.advantage.std() + 1e-8)
     # Observations normalised by hand with the rollout's statistics (still the initial ones: mean 0, variance 1).
@@ -132,8 +134,9 @@ def test_trpo_step_keeps_the_kl_bound_and_improves_the_surrogate(trpo, rollout, 
     assert 0 < kl <= max_kl * (1 + 1e-4)
     np.testing.assert_allclose(kl, float(metrics["approx_kl"]), rtol=1e-3)
     assert surrogate(updated) > surrogate(old)
-    np.testing.assert_allclose(surrogate(updated) - surrogate(old), float(metrics["surrogate_improvement"]),
-                               rtol=1e-2, atol=1e-6)
+    np.testing.assert_allclose(
+        surrogate(updated) - surrogate(old), float(metrics["surrogate_improvement"]), rtol=1e-2, atol=1e-6
+    )
     if max_kl < 1e-3:  # where the KL's quadratic model is accurate the full step fits and lands near the bound
         assert float(metrics["step_fraction"]) == 1.0 and kl >= 0.5 * max_kl
     assert float(metrics["value_loss"]) > 0 and int(new.iteration) == 1

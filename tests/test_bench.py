@@ -58,10 +58,12 @@ def test_training_steps_fractions_and_ratios(bench):
     # so what is checked is that each is computed from the recorded pieces, never a timing range.
     pieces = t["pieces_s"]
     assert t["phase_one_gradient_fraction"] == pytest.approx(
-        t["adversary_iterations_run"] * pieces["gradient"] / pieces["phase_one"])
+        t["adversary_iterations_run"] * pieces["gradient"] / pieces["phase_one"]
+    )
     assert t["phase_two_rollout_fraction"] == pytest.approx(c["ppo_iterations"] * pieces["rollout"] / pieces["ppo_run"])
     assert t["h0_fraction_of_run"] == pytest.approx(
-        pieces["h0_estimate"] / (pieces["h0_estimate"] + c["outer_iterations"] * t["outer_iteration_s"]))
+        pieces["h0_estimate"] / (pieces["h0_estimate"] + c["outer_iterations"] * t["outer_iteration_s"])
+    )
 
 
 def test_evaluation_counts_live_and_stepped_world_steps(bench):
@@ -73,7 +75,8 @@ def test_evaluation_counts_live_and_stepped_world_steps(bench):
     assert e["stepped_world_steps"] % 10 == 0
     assert e["wasted_fraction"] == pytest.approx(1 - e["live_world_steps"] / e["stepped_world_steps"])
     assert e["saved_by_early_stop_fraction"] == pytest.approx(
-        1 - e["stepped_world_steps"] / e["full_length_world_steps"])
+        1 - e["stepped_world_steps"] / e["full_length_world_steps"]
+    )
     # cartpole pays 1 per live step, so the counted lengths are the returns.
     assert e["mean_episode_length"] == pytest.approx(e["mean_return"])
     assert e["stepped_env_steps_per_s"] == pytest.approx(e["stepped_world_steps"] / e["seconds"])
@@ -95,6 +98,7 @@ def test_cpu_pipeline_and_ratios(bench):
     full_s = e["full_length_world_steps"] / e["stepped_env_steps_per_s"]
     assert r["evaluation_full_length_extrapolated_s"] == pytest.approx(full_s)
     assert r["evaluation_speedup_vs_cpu_if_full_length"] == pytest.approx(
-        r["cpu_evaluation_full_length_extrapolated_s"] / full_s)
+        r["cpu_evaluation_full_length_extrapolated_s"] / full_s
+    )
     rollout_ratio = t["rollout_env_steps_per_s"] / cpu["rollout"]["env_steps_per_s"]
     assert r["rollout_speedup_vs_cpu"] == pytest.approx(rollout_ratio)

@@ -36,7 +36,11 @@ def test_stage_done_timeout_failed(campaign, tmp_path):
     bad = _stage(campaign, "bad", "raise SystemExit(3)")
     assert campaign.run_stage(bad, root, 60, "cpu")["commands"][0]["exit_code"] == 3
     assert [campaign.stage_status(n, root) for n in ("ok", "slow", "bad", "never")] == [
-        "done", "timeout", "failed", None]
+        "done",
+        "timeout",
+        "failed",
+        None,
+    ]
 
 
 def test_archive_keeps_results_not_checkpoints(campaign, tmp_path):

@@ -82,7 +82,7 @@ def test_evaluate_equals_a_python_loop_over_systems(stepper):
     np.testing.assert_array_equal(chunked.returns, result.returns)
     rows = [nominal_lengths] + [lengths for _, lengths in loops] + [nominal_lengths]
     assert result.stepped_world_steps == 7 * EPISODES * max(r.max() for r in rows[:7])
-    assert chunked.stepped_world_steps == sum(4 * EPISODES * max(r.max() for r in rows[i:i + 4]) for i in (0, 4))
+    assert chunked.stepped_world_steps == sum(4 * EPISODES * max(r.max() for r in rows[i : i + 4]) for i in (0, 4))
     np.testing.assert_allclose(result.mean, result.returns.mean(1))
     np.testing.assert_allclose(result.std, result.returns.std(1))
 
@@ -90,11 +90,23 @@ def test_evaluate_equals_a_python_loop_over_systems(stepper):
 def test_summary_by_hand():
     means = np.arange(20, dtype=float)  # systems 0..19; the lowest 10 % are systems 0 and 1
     ones = np.ones((20, 2), int)
-    result = EvalResult(returns=np.stack([means - 1, means + 1], axis=1), nominal=np.array([5.0, 7.0]),
-                        lengths=ones, nominal_lengths=ones[0], stepped_world_steps=42)
+    result = EvalResult(
+        returns=np.stack([means - 1, means + 1], axis=1),
+        nominal=np.array([5.0, 7.0]),
+        lengths=ones,
+        nominal_lengths=ones[0],
+        stepped_world_steps=42,
+    )
     summary = summarize(result)
-    assert summary == {"nominal": 6.0, "mean": 9.5, "worst": 0.0, "cvar10": 0.5, "worst_index": 0,
-                       "num_systems": 20, "episodes": 2}
+    assert summary == {
+        "nominal": 6.0,
+        "mean": 9.5,
+        "worst": 0.0,
+        "cvar10": 0.5,
+        "worst_index": 0,
+        "num_systems": 20,
+        "episodes": 2,
+    }
 
 
 def test_sweeps_make_their_full_grid_in_row_major_order():
@@ -112,8 +124,9 @@ def test_unnamed_parameters_stay_at_the_runs_phi0():
 
 
 def test_grid_names_its_systems_and_fills_the_rest_from_phi0():
-    systems = grid_systems(TASK, [{"pole.length": 0.7}, {"cart.mass": 3.0}, {"cart.mass": 0.5, "pole.length": 2}],
-                           phi0={"cart.mass": 1.5})
+    systems = grid_systems(
+        TASK, [{"pole.length": 0.7}, {"cart.mass": 3.0}, {"cart.mass": 0.5, "pole.length": 2}], phi0={"cart.mass": 1.5}
+    )
     assert systems.parameterization.names == ("pole.length", "cart.mass") and systems.kind == "grid"
     np.testing.assert_allclose(systems.phis, [[0.7, 1.5], [1.0, 3.0], [2.0, 0.5]])
 
@@ -135,14 +148,18 @@ def test_random_systems_are_uniform_around_phi0_and_clipped():
         (lambda: parse_sweep("pole.length=1:2"), r"'pole.length=1:2' is not NAME=LO:HI:N"),
         (lambda: parse_sweep("pole.length=a:2:3"), r"LO and HI must be numbers, got 'a'"),
         (lambda: parse_sweep("pole.length=1:2:x"), r"N must be an integer >= 1, got 'x'"),
-        (lambda: sweep_systems(TASK, [Sweep("pole.width", 1, 2, 3)]),
-         r"unknown parameter 'pole.width' for task 'cartpole' \(did you mean 'pole.length'\?\); allowed: pole.length, "
-         r"cart.mass"),
+        (
+            lambda: sweep_systems(TASK, [Sweep("pole.width", 1, 2, 3)]),
+            r"unknown parameter 'pole.width' for task 'cartpole' \(did you mean 'pole.length'\?\); "
+            r"allowed: pole.length, cart.mass",
+        ),
         (lambda: sweep_systems(TASK, [Sweep("pole.length", 2, 1, 3)]), r"LO = 2 > HI = 1; allowed: LO <= HI"),
         (lambda: sweep_systems(TASK, [Sweep("pole.length", 1, 2, 0)]), r"N = 0; allowed: an integer >= 1"),
         (lambda: sweep_systems(TASK, [Sweep("pole.length", 1, 2, 1)]), r"N = 1 with LO = 1 != HI = 2"),
-        (lambda: sweep_systems(TASK, [Sweep("pole.length", 0.01, 2, 3)]),
-         r"pole.length = 0.01 m is outside its physical bounds \[0.05, 10\]"),
+        (
+            lambda: sweep_systems(TASK, [Sweep("pole.length", 0.01, 2, 3)]),
+            r"pole.length = 0.01 m is outside its physical bounds \[0.05, 10\]",
+        ),
         (lambda: sweep_systems(TASK, [Sweep("pole.length", 1, 2, 2)] * 2), r"swept twice"),
         (lambda: grid_systems(TASK, {"pole.length": 1}), r"allowed: a non-empty JSON list"),
         (lambda: grid_systems(TASK, [{"pole.length": "long"}]), r"pole.length = 'long'; allowed: a number"),
@@ -171,8 +188,10 @@ def runs(tmp_path_factory):
 
 def test_cli_sweep_writes_json_csv_and_plot(runs, tmp_path):
     out = str(tmp_path / "sweep")
-    assert main(["eval", *runs, "--sweep", "pole.length=0.3:3.0:4", "--episodes", "2", "--max-steps", "40",
-                 "--out", out]) == 0
+    assert (
+        main(["eval", *runs, "--sweep", "pole.length=0.3:3.0:4", "--episodes", "2", "--max-steps", "40", "--out", out])
+        == 0
+    )
     with open(os.path.join(out, "eval.json")) as f:
         data = json.load(f)
     assert data["env"] == "cartpole" and data["kind"] == "sweep" and data["named"] == ["pole.length"]
@@ -192,15 +211,41 @@ def test_cli_sweep_writes_json_csv_and_plot(runs, tmp_path):
     # The JSON's numbers are the loaded deterministic policy's returns.
     run = load_run(runs[0])
     systems = sweep_systems(run.ppo.task, [Sweep("pole.length", 0.3, 3.0, 4)])
-    direct = evaluate(run.policy_fn(), run.ppo.task, systems.parameterization, systems.phis, jax.random.PRNGKey(0),
-                      episodes=2, max_steps=40)
+    direct = evaluate(
+        run.policy_fn(),
+        run.ppo.task,
+        systems.parameterization,
+        systems.phis,
+        jax.random.PRNGKey(0),
+        episodes=2,
+        max_steps=40,
+    )
     np.testing.assert_allclose([s["mean"] for s in data["runs"][0]["systems"]], direct.mean, rtol=1e-6)
 
 
 def test_cli_random_and_grid(runs, tmp_path):
     out = str(tmp_path / "random")
-    assert main(["eval", runs[1], "--random", "5", "--set", "high", "--scale", "0.3", "--episodes", "1",
-                 "--max-steps", "30", "--out", out]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                runs[1],
+                "--random",
+                "5",
+                "--set",
+                "high",
+                "--scale",
+                "0.3",
+                "--episodes",
+                "1",
+                "--max-steps",
+                "30",
+                "--out",
+                out,
+            ]
+        )
+        == 0
+    )
     with open(os.path.join(out, "eval.json")) as f:
         data = json.load(f)
     assert data["kind"] == "random" and len(data["runs"][0]["systems"]) == 5
@@ -211,8 +256,10 @@ def test_cli_random_and_grid(runs, tmp_path):
     assert main(["eval", runs[1], "--grid", str(grid), "--episodes", "1", "--max-steps", "30", "--out", out]) == 0
     with open(os.path.join(out, "eval.json")) as f:
         systems = json.load(f)["runs"][0]["systems"]
-    assert [s["params"] for s in systems] == [{"pole.length": 0.5, "cart.mass": 1.0},
-                                              {"pole.length": 1.0, "cart.mass": 2.0}]
+    assert [s["params"] for s in systems] == [
+        {"pole.length": 0.5, "cart.mass": 1.0},
+        {"pole.length": 1.0, "cart.mass": 2.0},
+    ]
 
 
 @pytest.mark.parametrize(

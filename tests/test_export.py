@@ -29,8 +29,9 @@ from wr2l_jax.transfer import gym_episodes, mjx_episodes
 
 # 40 PPO iterations (41k steps, ~15 s): returns of ~240 of 500 that vary from episode to episode, so the comparison
 # of the two simulators' returns has noise to be judged against.
-CARTPOLE = preset("cartpole", "smoke", algo="ppo", outer_iterations=1, ppo_iterations=40, chunk=1,
-                  ppo=default_config("cartpole"))
+CARTPOLE = preset(
+    "cartpole", "smoke", algo="ppo", outer_iterations=1, ppo_iterations=40, chunk=1, ppo=default_config("cartpole")
+)
 EPISODES = 30
 
 
@@ -70,15 +71,17 @@ def test_exported_policy_acts_as_the_jax_policy(run, exported):
     assert about["policy"]["obs_eps"] == 1e-8 and about["policy"]["obs_clip"] == 10.0
 
 
-@pytest.mark.parametrize("name,activation", [("cartpole", "relu"), ("cartpole", "elu"), ("cartpole", "swish"),
-                                             ("cartpole_discrete", "tanh")])
+@pytest.mark.parametrize(
+    "name,activation", [("cartpole", "relu"), ("cartpole", "elu"), ("cartpole", "swish"), ("cartpole_discrete", "tanh")]
+)
 def test_every_activation_and_the_categorical_actor(name, activation, tmp_path):
     task = make(name)
     ppo = make_ppo(PPOConfig(PPOStatic(activation=activation, init_log_std=-0.5)), task)
     state = ppo.init(jax.random.PRNGKey(1), task.base_model)
     rng = np.random.default_rng(2)
-    stats = RunningStats(mean=rng.normal(size=4).astype(np.float32), var=rng.uniform(0.5, 2, 4).astype(np.float32),
-                         count=np.float32(10))
+    stats = RunningStats(
+        mean=rng.normal(size=4).astype(np.float32), var=rng.uniform(0.5, 2, 4).astype(np.float32), count=np.float32(10)
+    )
     state = state.replace(obs_stats=stats)
     path = str(tmp_path / "p.npz")
     numpy_policy(ppo, state).save(path)
@@ -137,7 +140,7 @@ def _gym_step(env, start: np.ndarray, action) -> np.ndarray:
     env.reset(seed=0)
     inner = env.unwrapped
     if hasattr(inner, "set_state"):
-        inner.set_state(start[: inner.model.nq], start[inner.model.nq:])
+        inner.set_state(start[: inner.model.nq], start[inner.model.nq :])
     else:
         inner.state = start
     return np.asarray(env.step(action)[0], np.float64)
@@ -145,9 +148,10 @@ def _gym_step(env, start: np.ndarray, action) -> np.ndarray:
 
 def _task_step(task, model, start: np.ndarray, action) -> np.ndarray:
     """Our task's state vector after one step from ``start`` (one compile: the reset to ``start`` inside)."""
+
     def step(model, start, action):
         if hasattr(task, "reset_to"):
-            state = task.reset_to(model, start[: model.nq], start[model.nq:])
+            state = task.reset_to(model, start[: model.nq], start[model.nq :])
         else:
             state = task.reset(model, jax.random.PRNGKey(0))
             state = state.replace(physics=state.physics.replace(state=start))
@@ -156,9 +160,14 @@ def _task_step(task, model, start: np.ndarray, action) -> np.ndarray:
     return np.asarray(jax.jit(step)(model, jnp.asarray(start, jnp.float32), jnp.asarray(action)), np.float64)
 
 
-@pytest.mark.parametrize("name,phi", [("cartpole", {"pole.length": 2.0, "cart.mass": 0.5}),
-                                      ("cartpole_discrete", {"pole.length": 0.3}),
-                                      ("inverted_pendulum", {"pole.length": 1.5, "hinge.damping": 3.0})])
+@pytest.mark.parametrize(
+    "name,phi",
+    [
+        ("cartpole", {"pole.length": 2.0, "cart.mass": 0.5}),
+        ("cartpole_discrete", {"pole.length": 0.3}),
+        ("inverted_pendulum", {"pole.length": 1.5, "hinge.damping": 3.0}),
+    ],
+)
 def test_phi_changes_gymnasium_as_it_changes_the_task(name, phi):
     """The same first-step successor in Gymnasium and in our task under φ; in Gymnasium φ moves it measurably."""
     task = make(name)

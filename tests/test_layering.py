@@ -52,8 +52,13 @@ def _graph() -> dict[str, set[str]]:
 
 
 def test_no_module_imports_a_higher_layer():
-    upward = [(m, i) for m, deps in _graph().items() if m != "wr2l_jax" for i in deps
-              if i != "wr2l_jax" and _layer(i) > _layer(m)]
+    upward = [
+        (m, i)
+        for m, deps in _graph().items()
+        if m != "wr2l_jax"
+        for i in deps
+        if i != "wr2l_jax" and _layer(i) > _layer(m)
+    ]
     assert not upward, upward
 
 

@@ -19,8 +19,12 @@ import pytest
 from tests.mujoco_oracle import compiled_model, rollout
 from wr2l_jax.envs import make
 
-GYM_IDS = {"hopper": "Hopper-v5", "walker2d": "Walker2d-v5", "halfcheetah": "HalfCheetah-v5",
-           "inverted_pendulum": "InvertedPendulum-v5"}
+GYM_IDS = {
+    "hopper": "Hopper-v5",
+    "walker2d": "Walker2d-v5",
+    "halfcheetah": "HalfCheetah-v5",
+    "inverted_pendulum": "InvertedPendulum-v5",
+}
 STEPS = 120
 # float64 on both sides. Observed: ~1e-13 on the locomotion tasks; up to ~1.4e-6 on the pendulum resting on its
 # joint limit, where both solvers stop at opt.tolerance (1e-8 on the cost) with slightly different iterates.
@@ -87,8 +91,13 @@ def _random_values(param, rng):
     return rng.uniform(lo, hi)
 
 
-ORACLE_CASES = [("hopper", "high"), ("walker2d", "high"), ("halfcheetah", "high"), ("inverted_pendulum", "1d"),
-                ("hopper", ["torso.mass", "foot.mass", "ground.friction"])]
+ORACLE_CASES = [
+    ("hopper", "high"),
+    ("walker2d", "high"),
+    ("halfcheetah", "high"),
+    ("inverted_pendulum", "1d"),
+    ("hopper", ["torso.mass", "foot.mass", "ground.friction"]),
+]
 
 
 @pytest.mark.parametrize("name,names", ORACLE_CASES)
@@ -122,17 +131,27 @@ def test_derived_constants_match_mj_setconst(tasks, name):
     phi = _random_values(param, np.random.default_rng(11))
     model = param.apply(task.base_model, jnp.asarray(phi))
     written = copy.copy(task.mj_model)
-    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "dof_armature", "dof_damping",
-                  "geom_size", "geom_pos"):
+    for field in (
+        "body_mass",
+        "body_inertia",
+        "body_ipos",
+        "body_iquat",
+        "dof_armature",
+        "dof_damping",
+        "geom_size",
+        "geom_pos",
+    ):
         getattr(written, field)[:] = np.asarray(getattr(model, field))
     mujoco.mj_setConst(written, mujoco.MjData(written))
     compiled = compiled_model(task, param.to_dict(phi))
     for field in ("body_subtreemass", "body_invweight0", "dof_invweight0"):
-        np.testing.assert_allclose(getattr(model, field), getattr(written, field), rtol=1e-9, atol=1e-12,
-                                   err_msg=f"{field} vs mj_setConst")
+        np.testing.assert_allclose(
+            getattr(model, field), getattr(written, field), rtol=1e-9, atol=1e-12, err_msg=f"{field} vs mj_setConst"
+        )
     for field in ("body_mass", "body_subtreemass", "body_invweight0", "dof_invweight0"):
-        np.testing.assert_allclose(getattr(model, field), getattr(compiled, field), rtol=1e-9, atol=1e-12,
-                                   err_msg=f"{field} vs the compiler")
+        np.testing.assert_allclose(
+            getattr(model, field), getattr(compiled, field), rtol=1e-9, atol=1e-12, err_msg=f"{field} vs the compiler"
+        )
 
 
 def test_ground_friction_changes_hopper_motion(tasks):

@@ -19,9 +19,17 @@ def hopper():
 
 @pytest.mark.parametrize(
     "task,set_name,size",
-    [("hopper", "1d", 1), ("hopper", "2d", 2), ("hopper", "high", 11), ("walker2d", "high", 20),
-     ("halfcheetah", "high", 21), ("halfcheetah", "2d", 2), ("walker2d", "1d", 1), ("inverted_pendulum", "1d", 1),
-     ("cartpole", "1d", 1)],
+    [
+        ("hopper", "1d", 1),
+        ("hopper", "2d", 2),
+        ("hopper", "high", 11),
+        ("walker2d", "high", 20),
+        ("halfcheetah", "high", 21),
+        ("halfcheetah", "2d", 2),
+        ("walker2d", "1d", 1),
+        ("inverted_pendulum", "1d", 1),
+        ("cartpole", "1d", 1),
+    ],
 )
 def test_paper_sets(task, set_name, size):
     param = make(task).parameters(set_name)
@@ -75,10 +83,14 @@ def test_density_scales_mass_and_inertia(hopper):
         (lambda t: t.parameters("2d").apply(t.base_model, jnp.array([1000.0])), r"phi has shape \(1,\); expected"),
         (lambda t: t.parameters("1d").apply(t.base_model, jnp.array([jnp.nan])), "torso.density = nan is not finite"),
         (lambda t: t.parameters("1d").apply(t.base_model, jnp.array([-5.0])), "torso.density = -5 kg/m\\^3 is outside"),
-        (lambda t: t.parameters(["ground.friction"]).apply(t.base_model, jnp.array([-0.1])),
-         "ground.friction = -0.1 1 is outside"),
-        (lambda t: t.parameters(["foot_joint.damping"]).apply(t.base_model, jnp.array([-1.0])),
-         "foot_joint.damping = -1 .* is outside"),
+        (
+            lambda t: t.parameters(["ground.friction"]).apply(t.base_model, jnp.array([-0.1])),
+            "ground.friction = -0.1 1 is outside",
+        ),
+        (
+            lambda t: t.parameters(["foot_joint.damping"]).apply(t.base_model, jnp.array([-1.0])),
+            "foot_joint.damping = -1 .* is outside",
+        ),
         (lambda t: t.parameters("2d").vector({"tail.density": 1.0}), "not in this parameterisation"),
     ],
 )

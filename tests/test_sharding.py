@@ -35,8 +35,11 @@ def outputs(tmp_path_factory):
 def test_sharded_training_and_evaluation_equal_one_device(outputs):
     _, single, sharded = outputs
     assert set(single.files) == set(sharded.files)
-    assert {"eval.returns", "eval.nominal", "['state'].ppo.params.actor['params']['MLP_0']['Dense_0']['kernel']"} \
-        <= set(single.files)
+    assert {
+        "eval.returns",
+        "eval.nominal",
+        "['state'].ppo.params.actor['params']['MLP_0']['Dense_0']['kernel']",
+    } <= set(single.files)
     for name in single.files:
         a, b = single[name], sharded[name]
         if np.issubdtype(a.dtype, np.floating):

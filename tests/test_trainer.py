@@ -73,8 +73,9 @@ def test_fused_train_equals_chunks_and_vmaps_over_epsilon():
     state, _ = chunk(state)
     state, _ = chunk(state)
     chex.assert_trees_all_close(fused.ppo.params, state.ppo.params, rtol=1e-5, atol=1e-6)
-    states, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(None, 0)))(jax.random.PRNGKey(0),
-                                                                          np.array([0.0, 0.05], np.float32))
+    states, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(None, 0)))(
+        jax.random.PRNGKey(0), np.array([0.0, 0.05], np.float32)
+    )
     assert metrics["wasserstein_model"].shape == (2, 2)
     np.testing.assert_allclose(metrics["phi_distance"][0], 0.0, atol=1e-6)  # ε = 0 pins φ at φ0
 
@@ -159,8 +160,9 @@ def test_existing_run_needs_resume(cartpole_run):
 def test_domain_randomisation_draws_a_system_per_episode_inside_its_box():
     """A reset draws x from the box φ0·(1 ± r) (clipped into the bounds); the step runs under apply(base, x)."""
     r = 0.4
-    trainer = make_train(preset("cartpole", "smoke", algo="dr", params="2d",
-                                randomization=RandomizationConfig(half_width=r)))
+    trainer = make_train(
+        preset("cartpole", "smoke", algo="dr", params="2d", randomization=RandomizationConfig(half_width=r))
+    )
     task, base = trainer.ppo.task, trainer.task
     keys = jax.random.split(jax.random.PRNGKey(0), 64)
     states = jax.jit(jax.vmap(task.reset, in_axes=(None, 0)))(task.base_model, keys)
@@ -180,8 +182,9 @@ def test_domain_randomisation_draws_a_system_per_episode_inside_its_box():
 def test_a_dr_world_keeps_its_system_until_its_episode_ends():
     """Across PPO iterations and outer iterations: a world's system changes only where its episode ended."""
     smoke = preset("cartpole", "smoke")
-    short = dataclasses.replace(smoke.ppo, static=dataclasses.replace(smoke.ppo.static, num_steps=4,
-                                                                        num_minibatches=2, num_envs=16))
+    short = dataclasses.replace(
+        smoke.ppo, static=dataclasses.replace(smoke.ppo.static, num_steps=4, num_minibatches=2, num_envs=16)
+    )
     config = preset("cartpole", "smoke", algo="dr", outer_iterations=6, chunk=1, ppo_iterations=1, ppo=short)
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
@@ -232,8 +235,15 @@ def test_source_distributions_stay_inside_the_box_and_the_physical_bounds(distri
 
 
 def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
-    config = preset("cartpole", "smoke", algo="epopt", params="1d", outer_iterations=2, chunk=2,
-                    randomization=RandomizationConfig(half_width=0.9, fraction=0.25, candidates=8))
+    config = preset(
+        "cartpole",
+        "smoke",
+        algo="epopt",
+        params="1d",
+        outer_iterations=2,
+        chunk=2,
+        randomization=RandomizationConfig(half_width=0.9, fraction=0.25, candidates=8),
+    )
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     key = jax.random.PRNGKey(7)
@@ -243,11 +253,21 @@ def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
     candidates = np.asarray(trainer.ppo.task.draw_many(k_draw, 8))
     act = trainer.ppo.act_fn(state.ppo, False)
     wr2l = config.wr2l
-    expected = [np.mean(episode_returns(trainer.task, trainer.model_at(jnp.asarray(x)), act, k_score,
-                                        num_episodes=wr2l.episodes, max_steps=wr2l.episode_steps)) for x in candidates]
+    expected = [
+        np.mean(
+            episode_returns(
+                trainer.task,
+                trainer.model_at(jnp.asarray(x)),
+                act,
+                k_score,
+                num_episodes=wr2l.episodes,
+                max_steps=wr2l.episode_steps,
+            )
+        )
+        for x in candidates
+    ]
     worst = np.argsort(expected, kind="stable")[:2]
-    np.testing.assert_allclose(np.sort(np.asarray(worlds.model.pool)[:, 0]), np.sort(candidates[worst, 0]),
-                               rtol=1e-6)
+    np.testing.assert_allclose(np.sort(np.asarray(worlds.model.pool)[:, 0]), np.sort(candidates[worst, 0]), rtol=1e-6)
     np.testing.assert_allclose(worlds.worst_return, min(expected), rtol=1e-5)
     np.testing.assert_allclose(worlds.metrics["epopt_cvar"], np.mean(np.asarray(expected)[worst]), rtol=1e-5)
 
@@ -272,8 +292,11 @@ def test_runs_trained_together_equal_runs_trained_alone(cartpole_run, tmp_path):
     assert summaries[1]["worst_case_phi"] == pytest.approx(alone["worst_case_phi"], rel=1e-4)
     assert set(summaries[0]["ball_reach"]) == {"pole.length"}
     with pytest.raises(ValueError, match="differ only in seed and wr2l.epsilon"):
-        train_runs([CARTPOLE, dataclasses.replace(CARTPOLE, algo="ppo")], [str(tmp_path / "c"), str(tmp_path / "d")],
-                   progress=False)
+        train_runs(
+            [CARTPOLE, dataclasses.replace(CARTPOLE, algo="ppo")],
+            [str(tmp_path / "c"), str(tmp_path / "d")],
+            progress=False,
+        )
 
 
 def test_a_registered_algorithm_trains_through_the_same_trainer():
@@ -283,8 +306,12 @@ def test_a_registered_algorithm_trains_through_the_same_trainer():
 
     def shorter_pole(trainer, state, key):
         x = jnp.full_like(state.x, -0.2)
-        return Worlds(model=trainer.model_at(x), x=x, worst_return=jnp.asarray(jnp.nan),
-                      metrics={"adversary_env_steps": jnp.asarray(0, jnp.int32)})
+        return Worlds(
+            model=trainer.model_at(x),
+            x=x,
+            worst_return=jnp.asarray(jnp.nan),
+            metrics={"adversary_env_steps": jnp.asarray(0, jnp.int32)},
+        )
 
     entry = algorithms.register(Algorithm("shorter", shorter_pole, description="PPO at 0.8 × the pole"))
     try:

@@ -157,6 +157,11 @@ def test_measured_w_equals_epsilon_where_phase_one_stops_on_a_quadratic_w():
     ball = WassersteinBall(jnp.zeros(6), pd.matrix, pd.inverse, jnp.full(6, -jnp.inf), jnp.full(6, jnp.inf))
     slope = jnp.linspace(-1.0, 1.0, 6)
     for epsilon in (0.003, 0.05):
-        state = phase_one(lambda x, key: slope @ x, ball, jnp.zeros(6), jax.random.PRNGKey(0),
-                          AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=2))
+        state = phase_one(
+            lambda x, key: slope @ x,
+            ball,
+            jnp.zeros(6),
+            jax.random.PRNGKey(0),
+            AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=2),
+        )
         np.testing.assert_allclose(w(state.x), epsilon, rtol=1e-3)

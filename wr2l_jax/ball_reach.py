@@ -39,17 +39,26 @@ def ball_reach(ball: WassersteinBall, coords: Coords, epsilon: float) -> Reach:
     def physical(offset):
         return np.asarray(coords.to_physical(jnp.clip(ball.center + offset, ball.low, ball.high)), np.float64)
 
-    return Reach(reference=np.asarray(coords.to_physical(ball.center), np.float64),
-                 alone_low=physical(-alone), alone_high=physical(alone),
-                 anywhere_low=physical(-anywhere), anywhere_high=physical(anywhere))
+    return Reach(
+        reference=np.asarray(coords.to_physical(ball.center), np.float64),
+        alone_low=physical(-alone),
+        alone_high=physical(alone),
+        anywhere_low=physical(-anywhere),
+        anywhere_high=physical(anywhere),
+    )
 
 
 def format_reach(reach: Reach, names: Sequence[str], units: Sequence[str], epsilon: float) -> str:
     """A text table: one row per parameter, what ε reaches alone and anywhere in the ball."""
     header = ("parameter", "φ0", f"ε = {epsilon:g}: alone", "anywhere in the ball", "unit")
     rows = [header] + [
-        (name, f"{reach.reference[i]:.4g}", f"{reach.alone_low[i]:.4g} – {reach.alone_high[i]:.4g}",
-         f"{reach.anywhere_low[i]:.4g} – {reach.anywhere_high[i]:.4g}", units[i])
+        (
+            name,
+            f"{reach.reference[i]:.4g}",
+            f"{reach.alone_low[i]:.4g} – {reach.alone_high[i]:.4g}",
+            f"{reach.anywhere_low[i]:.4g} – {reach.anywhere_high[i]:.4g}",
+            units[i],
+        )
         for i, name in enumerate(names)
     ]
     widths = [max(len(r[c]) for r in rows) for c in range(len(header))]
@@ -59,5 +68,6 @@ def format_reach(reach: Reach, names: Sequence[str], units: Sequence[str], epsil
 def reach_sentence(reach: Reach, names: Sequence[str], units: Sequence[str], epsilon: float) -> str:
     """One line, e.g. ``ε = 0.01 reaches pole.length 0.53–0.67 m``, the others at φ0."""
     parts = [f"{n} {reach.alone_low[i]:.4g}–{reach.alone_high[i]:.4g} {units[i]}" for i, n in enumerate(names)]
-    return f"ε = {epsilon:g} reaches " + "; ".join(parts) + (" (each alone, the others at φ0)" if len(names) > 1
-                                                             else "")
+    return (
+        f"ε = {epsilon:g} reaches " + "; ".join(parts) + (" (each alone, the others at φ0)" if len(names) > 1 else "")
+    )

@@ -61,15 +61,22 @@ def _play(task: Task, model: Any, policy_fn: PolicyFn, key: jax.Array, max_steps
     def step(c: _Carry) -> _Carry:
         next_state = task.step(model, c.state, policy_fn(c.state.obs, step_keys[c.t]))
         live = 1.0 - c.state.done
-        return _Carry(freeze_where_done(c.state, next_state), c.total + live * next_state.reward,
-                      c.length + (live > 0), c.t + 1)
+        return _Carry(
+            freeze_where_done(c.state, next_state), c.total + live * next_state.reward, c.length + (live > 0), c.t + 1
+        )
 
     zero = jnp.zeros((), jnp.int32)
     return jax.lax.while_loop(running, step, _Carry(state, jnp.zeros_like(state.reward), zero, zero))
 
 
 def play_episodes(
-    task: Task, model: Any, policy_fn: PolicyFn, key: jax.Array, *, num_episodes: int, max_steps: int,
+    task: Task,
+    model: Any,
+    policy_fn: PolicyFn,
+    key: jax.Array,
+    *,
+    num_episodes: int,
+    max_steps: int,
     stop_early: bool = True,
 ) -> Episodes:
     """``num_episodes`` whole episodes under ``model``: their returns and lengths.
@@ -90,13 +97,20 @@ def play_episodes(
 
 
 def episode_returns(
-    task: Task, model: Any, policy_fn: PolicyFn, key: jax.Array, *, num_episodes: int, max_steps: int,
+    task: Task,
+    model: Any,
+    policy_fn: PolicyFn,
+    key: jax.Array,
+    *,
+    num_episodes: int,
+    max_steps: int,
     stop_early: bool = True,
 ) -> jax.Array:
     """``[num_episodes]`` undiscounted returns of whole episodes under ``model``: :func:`play_episodes`'s
     returns."""
-    return play_episodes(task, model, policy_fn, key, num_episodes=num_episodes, max_steps=max_steps,
-                         stop_early=stop_early).returns
+    return play_episodes(
+        task, model, policy_fn, key, num_episodes=num_episodes, max_steps=max_steps, stop_early=stop_early
+    ).returns
 
 
 def return_objective(
@@ -118,7 +132,10 @@ def return_objective(
 
     def objective(x: jax.Array, key: jax.Array) -> jax.Array:
         model = model_at(parameterization, coords, task.base_model, x)
-        return jnp.mean(episode_returns(task, model, policy_fn, key, num_episodes=num_episodes, max_steps=max_steps,
-                                        stop_early=stop_early))
+        return jnp.mean(
+            episode_returns(
+                task, model, policy_fn, key, num_episodes=num_episodes, max_steps=max_steps, stop_early=stop_early
+            )
+        )
 
     return objective

@@ -112,7 +112,13 @@ def smoothed_gradient(
 
 
 def smoothed_hessian(
-    f: ScalarFn, phi0: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True,
+    f: ScalarFn,
+    phi0: jax.Array,
+    key: jax.Array,
+    *,
+    sigma,
+    num_samples: int,
+    antithetic: bool = True,
     batch_size: int | None = None,
 ) -> jax.Array:
     """``[d, d]`` Proposition 2: ``∇²f_σ(x0) = (1/σ²) E_u[(f(x0 + σu) − b)(u uᵀ − I)]`` at normalised ``phi0`` ``[d]``.

@@ -97,8 +97,9 @@ class NumpyPolicy:
         obs = np.asarray(obs, np.float32)
         if self.obs_mean is None:
             return obs
-        return np.clip((obs - self.obs_mean) / np.sqrt(self.obs_var + np.float32(self.obs_eps)),
-                       -self.obs_clip, self.obs_clip)
+        return np.clip(
+            (obs - self.obs_mean) / np.sqrt(self.obs_var + np.float32(self.obs_eps)), -self.obs_clip, self.obs_clip
+        )
 
     def act(self, obs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
         """``[..., obs_size]`` -> environment actions: the policy's mode (``rng`` None) or a Gaussian sample.
@@ -124,18 +125,28 @@ class NumpyPolicy:
         """The file's JSON entry: format, ``policy`` (how to use the arrays), then :attr:`meta`."""
         sizes = lambda layers: [int(layers[0][0].shape[0]), *(int(b.shape[0]) for _, b in layers)]
         policy = {
-            "actor_layers": sizes(self.actor), "critic_layers": sizes(self.critic), "activation": self.activation,
-            "discrete": self.discrete, "normalize_obs": self.obs_mean is not None, "obs_eps": self.obs_eps,
-            "obs_clip": self.obs_clip, "action_low": self.action_low.tolist(), "action_high": self.action_high.tolist(),
+            "actor_layers": sizes(self.actor),
+            "critic_layers": sizes(self.critic),
+            "activation": self.activation,
+            "discrete": self.discrete,
+            "normalize_obs": self.obs_mean is not None,
+            "obs_eps": self.obs_eps,
+            "obs_clip": self.obs_clip,
+            "action_low": self.action_low.tolist(),
+            "action_high": self.action_high.tolist(),
             "deterministic_action": "the actor's mode (the Gaussian mean, or the argmax of the logits); a Gaussian "
-                                    "action is then clipped to [action_low, action_high]",
+            "action is then clipped to [action_low, action_high]",
         }
         return {"format": FORMAT, "version": VERSION, "policy": policy, **self.meta}
 
     def save(self, path: str) -> None:
         """Write the ``.npz`` described in the module docstring."""
-        arrays = {f"{net}.{i}.{part}": value for net, layers in (("actor", self.actor), ("critic", self.critic))
-                  for i, layer in enumerate(layers) for part, value in zip(("kernel", "bias"), layer, strict=True)}
+        arrays = {
+            f"{net}.{i}.{part}": value
+            for net, layers in (("actor", self.actor), ("critic", self.critic))
+            for i, layer in enumerate(layers)
+            for part, value in zip(("kernel", "bias"), layer, strict=True)
+        }
         optional = {"log_std": self.log_std, "obs_mean": self.obs_mean, "obs_var": self.obs_var}
         arrays.update({k: v for k, v in optional.items() if v is not None})
         with open(path, "wb") as f:  # a file object: np.savez would append ".npz" to any other name
@@ -148,18 +159,27 @@ class NumpyPolicy:
             with np.load(path, allow_pickle=False) as f:
                 arrays = {k: f[k] for k in f.files}
         except (OSError, ValueError, zipfile.BadZipFile) as err:
-            raise ValueError(f"cannot read a policy from {path}: {err}; allowed: a file written by `wr2l export`") \
-                from None
+            raise ValueError(
+                f"cannot read a policy from {path}: {err}; allowed: a file written by `wr2l export`"
+            ) from None
         meta = json.loads(str(arrays.pop("metadata", "{}")))
         if meta.pop("format", None) != FORMAT or meta.pop("version", None) != VERSION:
-            raise ValueError(f"{path} is not a {FORMAT} file of version {VERSION}; allowed: a file written by "
-                             f"`wr2l export`")
+            raise ValueError(
+                f"{path} is not a {FORMAT} file of version {VERSION}; allowed: a file written by `wr2l export`"
+            )
         p = meta.pop("policy")
         return cls(
-            actor=_layers(arrays, "actor"), critic=_layers(arrays, "critic"), activation=p["activation"],
-            discrete=p["discrete"], log_std=arrays.get("log_std"), obs_mean=arrays.get("obs_mean"),
-            obs_var=arrays.get("obs_var"), obs_eps=p["obs_eps"], obs_clip=p["obs_clip"],
-            action_low=np.asarray(p["action_low"], np.float32), action_high=np.asarray(p["action_high"], np.float32),
+            actor=_layers(arrays, "actor"),
+            critic=_layers(arrays, "critic"),
+            activation=p["activation"],
+            discrete=p["discrete"],
+            log_std=arrays.get("log_std"),
+            obs_mean=arrays.get("obs_mean"),
+            obs_var=arrays.get("obs_var"),
+            obs_eps=p["obs_eps"],
+            obs_clip=p["obs_clip"],
+            action_low=np.asarray(p["action_low"], np.float32),
+            action_high=np.asarray(p["action_high"], np.float32),
             meta=meta,
         )
 

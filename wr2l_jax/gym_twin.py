@@ -129,9 +129,11 @@ def record_video(task: Task, model: Any, policy: NumpyPolicy, seed: int, path: s
         frames = _frames(env, policy, seed)
     except Exception as err:  # each backend fails its own way (ImportError, mujoco.FatalError, GL errors, ...)
         backend = os.environ.get("MUJOCO_GL") or "(unset)"
-        raise VideoError(f"rendering {GYM_IDS[task.name]} failed with MUJOCO_GL={backend}: {type(err).__name__}: "
-                         f"{err}; allowed: MUJOCO_GL=egl or MUJOCO_GL=osmesa with that library installed "
-                         f"(CartPole-v1 renders with pygame: pip install 'gymnasium[classic-control]')") from err
+        raise VideoError(
+            f"rendering {GYM_IDS[task.name]} failed with MUJOCO_GL={backend}: {type(err).__name__}: "
+            f"{err}; allowed: MUJOCO_GL=egl or MUJOCO_GL=osmesa with that library installed "
+            f"(CartPole-v1 renders with pygame: pip install 'gymnasium[classic-control]')"
+        ) from err
     fps = env.metadata.get("render_fps", 30)
     env.close()
     try:
@@ -139,6 +141,8 @@ def record_video(task: Task, model: Any, policy: NumpyPolicy, seed: int, path: s
 
         iio.imwrite(path, np.stack(frames), fps=fps)
     except Exception as err:  # a missing mp4 plugin, an unwritable path
-        raise VideoError(f"writing {path} failed: {type(err).__name__}: {err}; an mp4 needs imageio with ffmpeg "
-                         f"(pip install 'imageio[ffmpeg]')") from err
+        raise VideoError(
+            f"writing {path} failed: {type(err).__name__}: {err}; an mp4 needs imageio with ffmpeg "
+            f"(pip install 'imageio[ffmpeg]')"
+        ) from err
     return len(frames)

@@ -41,23 +41,32 @@ def make_mesh(devices: int | None = None) -> Mesh:
     available = jax.devices()
     count = len(available) if devices is None else devices
     if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(available):
-        raise ValueError(f"devices = {devices!r}; allowed: an integer from 1 to {len(available)} "
-                         f"(the {jax.default_backend()} devices available)")
+        raise ValueError(
+            f"devices = {devices!r}; allowed: an integer from 1 to {len(available)} "
+            f"(the {jax.default_backend()} devices available)"
+        )
     return Mesh(np.array(available[:count]), (BATCH,))
 
 
 def check_divides(mesh: Mesh | None, size: int, what: str) -> None:
     """Raise ``ValueError`` unless ``size`` splits evenly over ``mesh`` (a laid-out input must)."""
     if mesh is not None and size % mesh.size:
-        raise ValueError(f"{what} = {size} is not divisible by the {mesh.size} devices; allowed: a multiple of "
-                         f"{mesh.size}, or --devices that divides {size}")
+        raise ValueError(
+            f"{what} = {size} is not divisible by the {mesh.size} devices; allowed: a multiple of "
+            f"{mesh.size}, or --devices that divides {size}"
+        )
 
 
 def add_devices_option(parser: argparse.ArgumentParser) -> None:
     """``--devices N`` of ``wr2l train`` and ``wr2l eval``: the value :func:`make_mesh` takes."""
-    parser.add_argument("--devices", type=int, default=None, metavar="N",
-                        help="split the worlds, perturbations and test systems over the first N devices "
-                             "(default: all; several hosts: docs/multi_gpu.md)")
+    parser.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        metavar="N",
+        help="split the worlds, perturbations and test systems over the first N devices "
+        "(default: all; several hosts: docs/multi_gpu.md)",
+    )
 
 
 def initialize_distributed() -> bool:
@@ -66,8 +75,11 @@ def initialize_distributed() -> bool:
     Slurm and Open MPI need neither). Call it before anything touches a device."""
     if not os.environ.get("JAX_COORDINATOR_ADDRESS"):
         return False
-    given = {name: int(os.environ[var]) for name, var in (("num_processes", "JAX_NUM_PROCESSES"),
-                                                          ("process_id", "JAX_PROCESS_ID")) if var in os.environ}
+    given = {
+        name: int(os.environ[var])
+        for name, var in (("num_processes", "JAX_NUM_PROCESSES"), ("process_id", "JAX_PROCESS_ID"))
+        if var in os.environ
+    }
     jax.distributed.initialize(**given)
     return True
 

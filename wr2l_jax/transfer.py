@@ -20,9 +20,16 @@ from wr2l_jax.ppo.numpy_export import numpy_policy
 def run_policy(run: LoadedRun) -> NumpyPolicy:
     """The run's deterministic policy in numpy, its metadata naming the task, Gymnasium id, φ0 and solver profile."""
     task = run.ppo.task
-    meta = {**run_meta(run), "task": task.name, "gym_id": GYM_IDS[task.name], "obs_size": task.obs_size,
-            "action_size": task.action_size, "num_actions": task.num_actions, "max_steps": task.max_steps,
-            "profile": task.profile if isinstance(task, MjxTask) else None}
+    meta = {
+        **run_meta(run),
+        "task": task.name,
+        "gym_id": GYM_IDS[task.name],
+        "obs_size": task.obs_size,
+        "action_size": task.action_size,
+        "num_actions": task.num_actions,
+        "max_steps": task.max_steps,
+        "profile": task.profile if isinstance(task, MjxTask) else None,
+    }
     return numpy_policy(run.ppo, run.state, meta)
 
 

@@ -76,8 +76,7 @@ class ActionRobustDDPG(DDPG):
         """NR-MDP's executed action ``(1 − α)·a + α·ā`` (``[..., A]``)."""
         return (1.0 - alpha) * agent + alpha * adversary
 
-    def behaviour(self, state: ActionRobustState, x: jax.Array, perturbation: jax.Array,
-                  key: jax.Array) -> jax.Array:
+    def behaviour(self, state: ActionRobustState, x: jax.Array, perturbation: jax.Array, key: jax.Array) -> jax.Array:
         agent = super().behaviour(state, x, perturbation, key)
         adversary = self.networks.act(state.adversary.params, x)
         alpha = state.hyper.alpha
@@ -114,10 +113,10 @@ class ActionRobustDDPG(DDPG):
         hyper, adversary = state.hyper, state.adversary
         x = self.network_input(state, replay.sample(state.buffer, key, self.static.minibatch_size).obs)
         loss, grads = jax.value_and_grad(self.adversary_loss)(adversary.params, state, x)
-        params, opt_state = descend(make_optimizer(hyper), hyper.actor_lr, adversary.params, grads,
-                                    adversary.opt_state)
-        adversary = AdversaryState(params=params, target=polyak(adversary.target, params, hyper.tau),
-                                   opt_state=opt_state)
+        params, opt_state = descend(make_optimizer(hyper), hyper.actor_lr, adversary.params, grads, adversary.opt_state)
+        adversary = AdversaryState(
+            params=params, target=polyak(adversary.target, params, hyper.tau), opt_state=opt_state
+        )
         return state.replace(adversary=adversary), loss
 
     def updates(self, state: ActionRobustState, key: jax.Array) -> tuple[ActionRobustState, dict]:

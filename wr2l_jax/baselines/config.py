@@ -89,12 +89,15 @@ class DDPGStatic:
     noise: str = "gaussian"
 
     def __post_init__(self):
-        _check_counts(self, ("num_envs", "num_steps", "updates_per_iteration", "minibatch_size", "buffer_size",
-                             "num_iterations"))
+        _check_counts(
+            self, ("num_envs", "num_steps", "updates_per_iteration", "minibatch_size", "buffer_size", "num_iterations")
+        )
         if self.buffer_size < self.steps_per_iteration:
-            raise ValueError(f"buffer_size = {self.buffer_size} is smaller than the num_envs * num_steps = "
-                             f"{self.steps_per_iteration} transitions of one iteration; allowed: >= "
-                             f"{self.steps_per_iteration}")
+            raise ValueError(
+                f"buffer_size = {self.buffer_size} is smaller than the num_envs * num_steps = "
+                f"{self.steps_per_iteration} transitions of one iteration; allowed: >= "
+                f"{self.steps_per_iteration}"
+            )
         _check_hidden(self, ("actor_hidden", "critic_hidden"))
         _check_choice("activation", self.activation, ACTIVATIONS)
         _check_choice("noise", self.noise, NOISES)
@@ -142,9 +145,17 @@ class DDPGHyper:
 
     def rules(self) -> Rules:
         return {
-            "actor_lr": _POSITIVE, "critic_lr": _POSITIVE, "adam_eps": _POSITIVE, "max_grad_norm": _POSITIVE,
-            "gamma": _UNIT, "tau": (lambda v: 0 < v <= 1, "in (0, 1]"), "noise_std": (lambda v: v >= 0, ">= 0"),
-            "ou_theta": _POSITIVE, "ou_dt": _POSITIVE, "reward_scale": _POSITIVE, "obs_clip": _POSITIVE,
+            "actor_lr": _POSITIVE,
+            "critic_lr": _POSITIVE,
+            "adam_eps": _POSITIVE,
+            "max_grad_norm": _POSITIVE,
+            "gamma": _UNIT,
+            "tau": (lambda v: 0 < v <= 1, "in (0, 1]"),
+            "noise_std": (lambda v: v >= 0, ">= 0"),
+            "ou_theta": _POSITIVE,
+            "ou_dt": _POSITIVE,
+            "reward_scale": _POSITIVE,
+            "obs_clip": _POSITIVE,
             "warmup_steps": (lambda v: 0 <= v < math.inf, "a finite number >= 0"),
         }
 
@@ -239,8 +250,14 @@ class TRPOHyper(PPOHyper):
 
     def validate(self) -> TRPOHyper:
         super().validate()
-        check_rules(self, {"max_kl": _POSITIVE, "cg_damping": (lambda v: v >= 0, ">= 0"),
-                           "backtrack_ratio": (lambda v: 0 < v < 1, "in (0, 1)")})
+        check_rules(
+            self,
+            {
+                "max_kl": _POSITIVE,
+                "cg_damping": (lambda v: v >= 0, ">= 0"),
+                "backtrack_ratio": (lambda v: 0 < v < 1, "in (0, 1)"),
+            },
+        )
         return self
 
 
@@ -270,11 +287,13 @@ class RARLConfig(PPOConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if isinstance(self.adv_force, bool) or not (isinstance(self.adv_force, int | float)
-                                                    and math.isfinite(self.adv_force) and self.adv_force >= 0):
+        if isinstance(self.adv_force, bool) or not (
+            isinstance(self.adv_force, int | float) and math.isfinite(self.adv_force) and self.adv_force >= 0
+        ):
             raise ValueError(f"adv_force = {self.adv_force!r}; allowed: a finite number >= 0 (newtons)")
-        if self.bodies is not None and (not isinstance(self.bodies, tuple) or not self.bodies
-                                        or not all(isinstance(b, str) for b in self.bodies)):
+        if self.bodies is not None and (
+            not isinstance(self.bodies, tuple) or not self.bodies or not all(isinstance(b, str) for b in self.bodies)
+        ):
             raise ValueError(f"bodies = {self.bodies!r}; allowed: None or a non-empty tuple of body names")
         _check_counts(self, ("protagonist_iterations", "adversary_iterations"))
 

@@ -86,8 +86,10 @@ class DDPGNetworks:
     def init(self, key: jax.Array, obs_size: int) -> DDPGParams:
         k_actor, k_critic = jax.random.split(key)
         dummy_action = jnp.zeros((self.actor.action_size,), jnp.float32)
-        return DDPGParams(actor=self.init_actor(k_actor, obs_size),
-                          critic=self.critic.init(k_critic, jnp.zeros((obs_size,), jnp.float32), dummy_action))
+        return DDPGParams(
+            actor=self.init_actor(k_actor, obs_size),
+            critic=self.critic.init(k_critic, jnp.zeros((obs_size,), jnp.float32), dummy_action),
+        )
 
     def act(self, actor: dict, obs: jax.Array) -> jax.Array:
         """``[..., A]`` unit-box action of (normalised) observations ``[..., obs_size]``."""
@@ -167,12 +169,18 @@ class DDPG:
         optimizer = make_optimizer(hyper)
         zero = jnp.zeros((), jnp.int32)
         return DDPGState(
-            params=params, target=params, actor_opt=optimizer.init(params.actor),
-            critic_opt=optimizer.init(params.critic), obs_stats=init_stats(self.task.obs_size),
+            params=params,
+            target=params,
+            actor_opt=optimizer.init(params.actor),
+            critic_opt=optimizer.init(params.critic),
+            obs_stats=init_stats(self.task.obs_size),
             buffer=replay.init_buffer(self.static.buffer_size, self.task.obs_size, self.task.action_size),
             rollout=self.rollout.reset(model, k_worlds),
             noise=jnp.zeros((self.static.num_envs, self.task.action_size), jnp.float32),
-            hyper=hyper, iteration=zero, env_steps=zero, stopped=jnp.zeros((), bool),
+            hyper=hyper,
+            iteration=zero,
+            env_steps=zero,
+            stopped=jnp.zeros((), bool),
         )
 
     def reset_worlds(self, state: DDPGState, model: Any, key: jax.Array) -> DDPGState:
@@ -240,20 +248,29 @@ class DDPG:
             state_noise, perturbation = self._perturbation(state_noise, state.hyper, k_noise)
             # Rollout records value(successor's observation); with the identity in the critic's place that record
             # is the successor's observation itself (the terminal one at an episode's end), which replay stores.
-            worlds, batch, episodes = self.rollout.run(worlds, model, self._behaviour_policy(state, perturbation),
-                                                       lambda obs: obs, k_step)
+            worlds, batch, episodes = self.rollout.run(
+                worlds, model, self._behaviour_policy(state, perturbation), lambda obs: obs, k_step
+            )
             step = jax.tree.map(lambda x: x[0], batch)
             state_noise = jnp.where(step.done[:, None] > 0, 0.0, state_noise)  # each episode starts its own process
-            experience = Experience(obs=step.obs, action=step.action, reward=step.reward, next_obs=step.next_value,
-                                    terminated=step.terminated)
+            experience = Experience(
+                obs=step.obs,
+                action=step.action,
+                reward=step.reward,
+                next_obs=step.next_value,
+                terminated=step.terminated,
+            )
             return (worlds, state_noise), (experience, episodes)
 
         keys = jax.random.split(key, self.static.num_steps)
         (worlds, state_noise), (experience, episodes) = jax.lax.scan(env_step, (state.rollout, state.noise), keys)
         episodes = jax.tree.map(jnp.sum, episodes)
         flat = jax.tree.map(lambda x: x.reshape(-1, *x.shape[2:]), experience)
-        metrics = {"episode_return": episodes.mean_return, "episode_length": episodes.mean_length,
-                   "episodes": episodes.count}
+        metrics = {
+            "episode_return": episodes.mean_return,
+            "episode_length": episodes.mean_length,
+            "episodes": episodes.count,
+        }
         return state.replace(rollout=worlds, noise=state_noise), flat, metrics
 
     # Learning.
@@ -268,10 +285,12 @@ class DDPG:
         batch = replay.sample(state.buffer, key, self.static.minibatch_size)
         x, next_x = self.network_input(state, batch.obs), self.network_input(state, batch.next_obs)
         target = batch.reward * hyper.reward_scale + hyper.gamma * (1.0 - batch.terminated) * self.next_value(
-            state, next_x)
+            state, next_x
+        )
         optimizer = make_optimizer(hyper)
         (value_loss, q_mean), grads = jax.value_and_grad(self._critic_loss, has_aux=True)(
-            state.params.critic, x, batch.action, jax.lax.stop_gradient(target))
+            state.params.critic, x, batch.action, jax.lax.stop_gradient(target)
+        )
         critic, critic_opt = descend(optimizer, hyper.critic_lr, state.params.critic, grads, state.critic_opt)
         state = state.replace(params=state.params.replace(critic=critic), critic_opt=critic_opt)
         policy_loss, grads = jax.value_and_grad(self.actor_loss)(state.params.actor, state, x)
@@ -304,29 +323,45 @@ class DDPG:
         """
         k_collect, k_learn = jax.random.split(key)
         state, experience, metrics = self.collect(state, model, k_collect)
-        state = state.replace(buffer=replay.add(state.buffer, experience),
-                              env_steps=state.env_steps + self.static.steps_per_iteration)
+        state = state.replace(
+            buffer=replay.add(state.buffer, experience), env_steps=state.env_steps + self.static.steps_per_iteration
+        )
         state, learn_metrics = self._learn(state, k_learn)
         obs_stats = update_stats(state.obs_stats, experience.obs) if self.static.normalize_obs else state.obs_stats
         state = state.replace(obs_stats=obs_stats, iteration=state.iteration + 1)
-        return state, {**metrics, **learn_metrics, "entropy": jnp.asarray(jnp.nan, jnp.float32),
-                       "buffer_size": state.buffer.size, "env_steps": state.env_steps, "stopped": state.stopped}
+        return state, {
+            **metrics,
+            **learn_metrics,
+            "entropy": jnp.asarray(jnp.nan, jnp.float32),
+            "buffer_size": state.buffer.size,
+            "env_steps": state.env_steps,
+            "stopped": state.stopped,
+        }
 
     def run(self, state: DDPGState, model: Any, key: jax.Array, num_iterations: int) -> tuple[DDPGState, dict]:
         """``num_iterations`` (static) iterations under one model as a ``lax.scan``; metrics ``[num_iterations]``."""
         return jax.lax.scan(lambda s, k: self.iteration(s, model, k), state, jax.random.split(key, num_iterations))
 
-    def evaluate(self, state: DDPGState, model: Any, key: jax.Array, num_episodes: int,
-                 deterministic: bool = True) -> jax.Array:
+    def evaluate(
+        self, state: DDPGState, model: Any, key: jax.Array, num_episodes: int, deterministic: bool = True
+    ) -> jax.Array:
         """``[num_episodes]`` undiscounted returns of whole episodes of the actor under one ``model``."""
-        return episode_returns(self.task, model, self.act_fn(state, deterministic), key, num_episodes=num_episodes,
-                               max_steps=self.task.max_steps)
+        return episode_returns(
+            self.task,
+            model,
+            self.act_fn(state, deterministic),
+            key,
+            num_episodes=num_episodes,
+            max_steps=self.task.max_steps,
+        )
 
 
 def check_continuous(task: Task, algo: str) -> None:
     if task.discrete_actions:
-        raise ValueError(f"{algo} needs continuous actions; task {task.name!r} has discrete ones; allowed: a task "
-                         "with a continuous action box (e.g. cartpole rather than cartpole_discrete)")
+        raise ValueError(
+            f"{algo} needs continuous actions; task {task.name!r} has discrete ones; allowed: a task "
+            "with a continuous action box (e.g. cartpole rather than cartpole_discrete)"
+        )
 
 
 def make_ddpg_networks(static: DDPGStatic, task: Task) -> DDPGNetworks:
@@ -341,8 +376,12 @@ def make_ddpg_networks(static: DDPGStatic, task: Task) -> DDPGNetworks:
 def ddpg_parts(config: DDPGConfig, task: Task, model_axes: Any, algo: str) -> dict:
     """The constructor arguments of :class:`DDPG` (and of its subclasses) for ``task``."""
     check_continuous(task, algo)
-    return dict(config=config, task=task, networks=make_ddpg_networks(config.static, task),
-                rollout=Rollout(task, config.static.num_envs, 1, model_axes))
+    return dict(
+        config=config,
+        task=task,
+        networks=make_ddpg_networks(config.static, task),
+        rollout=Rollout(task, config.static.num_envs, 1, model_axes),
+    )
 
 
 def make_ddpg(config: DDPGConfig, task: Task, model_axes: Any = None) -> DDPG:

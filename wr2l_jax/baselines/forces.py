@@ -79,14 +79,14 @@ class ForcedMjxTask(Task):
 
     def forces(self, action: jax.Array) -> jax.Array:
         """``[len(bodies), 2]`` the (x, z) force on each body, newtons, within ``±max_force``."""
-        push = jnp.clip(action[self.protagonist_size:], -1.0, 1.0)
+        push = jnp.clip(action[self.protagonist_size :], -1.0, 1.0)
         return self.max_force * push.reshape(len(self.bodies), 2)
 
     def step(self, model, state: EnvState, action: jax.Array) -> EnvState:
         data = state.physics
         xfrc = jnp.zeros_like(data.xfrc_applied).at[self.body_ids[:, None], _PLANE].set(self.forces(action))
         pushed = state.replace(physics=data.replace(xfrc_applied=xfrc))
-        return self.inner.step(model, pushed, action[:self.protagonist_size])
+        return self.inner.step(model, pushed, action[: self.protagonist_size])
 
     def state_vector(self, state: EnvState) -> jax.Array:
         return self.inner.state_vector(state)
@@ -114,13 +114,15 @@ def forced_task(task: Task, bodies: tuple[str, ...] | None, max_force: float) ->
     The result has ``protagonist_size``, ``adversary_size``, ``bodies`` and ``max_force`` besides the task API.
     """
     if task.discrete_actions:
-        raise ValueError(f"rarl needs continuous actions; task {task.name!r} has discrete ones; allowed: "
-                         f"{', '.join(FORCED_BODIES)}")
+        raise ValueError(
+            f"rarl needs continuous actions; task {task.name!r} has discrete ones; allowed: {', '.join(FORCED_BODIES)}"
+        )
     bodies = FORCED_BODIES.get(task.name) if bodies is None else tuple(bodies)
     if isinstance(task, CartPole):
         if bodies != ("cart",):
-            raise ValueError(f"bodies = {bodies!r} on the cart-pole; allowed: ('cart',) (its equations take one "
-                             "horizontal force)")
+            raise ValueError(
+                f"bodies = {bodies!r} on the cart-pole; allowed: ('cart',) (its equations take one horizontal force)"
+            )
         return PushedCartPole(max_force)
     if not isinstance(task, MjxTask) or bodies is None:
         raise ValueError(f"no adversarial forces for task {task.name!r}; allowed: {', '.join(FORCED_BODIES)}")

@@ -29,8 +29,9 @@ def fisher_vector_product(kl: Callable[[jax.Array], jax.Array], theta: jax.Array
     return jax.jvp(jax.grad(kl), (theta,), (v,))[1]
 
 
-def conjugate_gradient(matvec: Callable[[jax.Array], jax.Array], b: jax.Array, iterations: int,
-                       tol: float = 1e-10) -> jax.Array:
+def conjugate_gradient(
+    matvec: Callable[[jax.Array], jax.Array], b: jax.Array, iterations: int, tol: float = 1e-10
+) -> jax.Array:
     """``[n]`` ``x ≈ A⁻¹ b`` by ``iterations`` conjugate-gradient steps from ``x = 0``, for a symmetric positive
     definite ``A`` given as ``matvec(v) = A v``. Steps stop changing ``x`` once ``‖r‖² ≤ tol``."""
 
@@ -67,9 +68,15 @@ class LineSearch(NamedTuple):
     kl: jax.Array
 
 
-def backtracking_line_search(objective: Callable[[jax.Array], jax.Array], kl: Callable[[jax.Array], jax.Array],
-                             theta: jax.Array, step: jax.Array, max_kl: jax.Array, ratio: jax.Array,
-                             num_steps: int) -> LineSearch:
+def backtracking_line_search(
+    objective: Callable[[jax.Array], jax.Array],
+    kl: Callable[[jax.Array], jax.Array],
+    theta: jax.Array,
+    step: jax.Array,
+    max_kl: jax.Array,
+    ratio: jax.Array,
+    num_steps: int,
+) -> LineSearch:
     """The first of ``θ + β^j · step`` (``j = 0 .. num_steps − 1``) whose mean KL is ``≤ max_kl`` and whose
     surrogate beats ``objective(θ)``; ``θ`` itself when none does. All candidates are evaluated in one batch."""
     fractions = ratio ** jnp.arange(num_steps, dtype=step.dtype)

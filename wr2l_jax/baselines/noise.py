@@ -12,7 +12,8 @@ def gaussian(key: jax.Array, shape: tuple[int, ...], std: jax.Array | float) -> 
     return std * jax.random.normal(key, shape)
 
 
-def ou_step(state: jax.Array, key: jax.Array, std: jax.Array | float, theta: jax.Array | float,
-            dt: jax.Array | float) -> jax.Array:
+def ou_step(
+    state: jax.Array, key: jax.Array, std: jax.Array | float, theta: jax.Array | float, dt: jax.Array | float
+) -> jax.Array:
     """One Euler-Maruyama step of ``dx = −θ x dt + σ dW`` from ``state`` ``[B, A]``; the new state is the noise."""
     return state - theta * state * dt + std * jnp.sqrt(dt) * jax.random.normal(key, state.shape)

@@ -10,8 +10,9 @@ import jax.numpy as jnp
 import optax
 
 
-def descend(optimizer: optax.GradientTransformation, step_size: jax.Array, params: Any, grads: Any,
-            opt_state: optax.OptState) -> tuple[Any, optax.OptState]:
+def descend(
+    optimizer: optax.GradientTransformation, step_size: jax.Array, params: Any, grads: Any, opt_state: optax.OptState
+) -> tuple[Any, optax.OptState]:
     """One step down ``grads``: the optimiser scales them, ``step_size`` sets the length."""
     updates, opt_state = optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, jax.tree.map(lambda u: -jnp.asarray(step_size) * u, updates)), opt_state

@@ -54,19 +54,38 @@ from wr2l_jax.ppo.presets import default_config as ppo_default
 ALGOS = ("ddpg", "pr-mdp", "nr-mdp", "trpo", "rarl")
 TASKS = ("cartpole", "inverted_pendulum", "hopper", "walker2d", "halfcheetah")
 
-_AR_DDPG_STATIC = DDPGStatic(num_envs=4, num_steps=25, updates_per_iteration=50, minibatch_size=64,
-                             buffer_size=1_000_000, actor_hidden=(64, 64), critic_hidden=(64, 64), noise="ou")
+_AR_DDPG_STATIC = DDPGStatic(
+    num_envs=4,
+    num_steps=25,
+    updates_per_iteration=50,
+    minibatch_size=64,
+    buffer_size=1_000_000,
+    actor_hidden=(64, 64),
+    critic_hidden=(64, 64),
+    noise="ou",
+)
 _AR_DDPG_HYPER = DDPGHyper(actor_lr=1e-4, critic_lr=1e-3, tau=0.01, gamma=0.99, noise_std=0.2, warmup_steps=1000)
 
 _DDPG = {
     "cartpole": DDPGConfig(
-        DDPGStatic(num_envs=4, num_steps=1, updates_per_iteration=8, minibatch_size=128, buffer_size=100_000,
-                   num_iterations=12_500, actor_hidden=(64, 64), critic_hidden=(64, 64), normalize_obs=False),
+        DDPGStatic(
+            num_envs=4,
+            num_steps=1,
+            updates_per_iteration=8,
+            minibatch_size=128,
+            buffer_size=100_000,
+            num_iterations=12_500,
+            actor_hidden=(64, 64),
+            critic_hidden=(64, 64),
+            normalize_obs=False,
+        ),
         DDPGHyper(actor_lr=1e-3, critic_lr=1e-3, gamma=0.995, tau=0.01, noise_std=0.1, warmup_steps=1000),
     ),
     "inverted_pendulum": DDPGConfig(dataclasses.replace(_AR_DDPG_STATIC, num_iterations=10_000), _AR_DDPG_HYPER),
-    **{task: DDPGConfig(dataclasses.replace(_AR_DDPG_STATIC, num_iterations=20_000), _AR_DDPG_HYPER)
-       for task in ("hopper", "walker2d", "halfcheetah")},
+    **{
+        task: DDPGConfig(dataclasses.replace(_AR_DDPG_STATIC, num_iterations=20_000), _AR_DDPG_HYPER)
+        for task in ("hopper", "walker2d", "halfcheetah")
+    },
 }
 
 _TRPO_HYPER = dict(max_kl=0.01, cg_damping=0.1, backtrack_ratio=0.8)
@@ -78,7 +97,8 @@ _TRPO_CARTPOLE = TRPOConfig(
 
 _RARL_CARTPOLE = RARLConfig(
     dataclasses.replace(ppo_default("cartpole").static, num_iterations=250, init_log_std=-0.5),
-    ppo_default("cartpole").hyper, adv_force=1.0,
+    ppo_default("cartpole").hyper,
+    adv_force=1.0,
 )
 
 
@@ -93,8 +113,9 @@ def _trpo(task: str) -> TRPOConfig:
     if task == "cartpole":
         return _TRPO_CARTPOLE
     ppo = ppo_default(task)
-    return TRPOConfig(TRPOStatic(**dataclasses.asdict(ppo.static)), TRPOHyper(**dataclasses.asdict(ppo.hyper),
-                                                                             **_TRPO_HYPER))
+    return TRPOConfig(
+        TRPOStatic(**dataclasses.asdict(ppo.static)), TRPOHyper(**dataclasses.asdict(ppo.hyper), **_TRPO_HYPER)
+    )
 
 
 def _rarl(task: str) -> RARLConfig:

@@ -56,8 +56,13 @@ def agent_batch(batch: Transition, agent: str, sign: float) -> Transition:
     """One agent's ``[T, B]`` transitions out of a joint rollout; ``sign`` −1 gives the adversary its zero-sum
     reward."""
     pick = lambda pair: getattr(pair, agent)  # noqa: E731
-    return batch.replace(action=pick(batch.action), log_prob=pick(batch.log_prob), value=pick(batch.value),
-                         next_value=pick(batch.next_value), reward=sign * batch.reward)
+    return batch.replace(
+        action=pick(batch.action),
+        log_prob=pick(batch.log_prob),
+        value=pick(batch.value),
+        next_value=pick(batch.next_value),
+        reward=sign * batch.reward,
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -88,9 +93,12 @@ class RARL(PPO):
         def policy(obs: jax.Array, key: jax.Array) -> PolicyStep:
             k_protagonist, k_adversary = jax.random.split(key)
             p, a = protagonist(obs, k_protagonist), adversary(obs, k_adversary)
-            return PolicyStep(action=AgentPair(p.action, a.action),
-                              env_action=jnp.concatenate([p.env_action, a.env_action], axis=-1),
-                              log_prob=AgentPair(p.log_prob, a.log_prob), value=AgentPair(p.value, a.value))
+            return PolicyStep(
+                action=AgentPair(p.action, a.action),
+                env_action=jnp.concatenate([p.env_action, a.env_action], axis=-1),
+                log_prob=AgentPair(p.log_prob, a.log_prob),
+                value=AgentPair(p.value, a.value),
+            )
 
         return policy
 
@@ -102,15 +110,17 @@ class RARL(PPO):
         k_rollout, k_update = jax.random.split(key)
         state, batch, metrics = self.collect(state, model, k_rollout)
         state, update_metrics = self.update(state, agent_batch(batch, "protagonist", 1.0), k_update)
-        state = state.replace(obs_stats=self._merge_obs(state.obs_stats, batch),
-                              env_steps=state.env_steps + self.config.static.batch_size)
+        state = state.replace(
+            obs_stats=self._merge_obs(state.obs_stats, batch), env_steps=state.env_steps + self.config.static.batch_size
+        )
         return state, {**metrics, **update_metrics}
 
     def _adversary_iteration(self, state: RARLState, model: Any, key: jax.Array) -> tuple[RARLState, dict]:
         k_rollout, k_update = jax.random.split(key)
         state, batch, metrics = self.collect(state, model, k_rollout)
-        adversary, update_metrics = self.adversary.update(state.adversary, agent_batch(batch, "adversary", -1.0),
-                                                          k_update)
+        adversary, update_metrics = self.adversary.update(
+            state.adversary, agent_batch(batch, "adversary", -1.0), k_update
+        )
         adversary = adversary.replace(obs_stats=self._merge_obs(adversary.obs_stats, batch))
         force = self.rollout.task.max_force * jnp.mean(jnp.abs(jnp.clip(batch.action.adversary, -1.0, 1.0)))
         state = state.replace(adversary=adversary, env_steps=state.env_steps + self.config.static.batch_size)
@@ -131,11 +141,13 @@ class RARL(PPO):
         k_protagonist, k_adversary = jax.random.split(key)
         protagonist_step = lambda s, k: self._protagonist_iteration(s, model, k)  # noqa: E731
         adversary_step = lambda s, k: self._adversary_iteration(s, model, k)  # noqa: E731
-        state, protagonist = jax.lax.scan(protagonist_step, state,
-                                          jax.random.split(k_protagonist, self.config.protagonist_iterations))
+        state, protagonist = jax.lax.scan(
+            protagonist_step, state, jax.random.split(k_protagonist, self.config.protagonist_iterations)
+        )
         stopped = protagonist["entropy"][-1] < state.hyper.entropy_threshold
-        state, adversary = jax.lax.scan(adversary_step, state,
-                                        jax.random.split(k_adversary, self.config.adversary_iterations))
+        state, adversary = jax.lax.scan(
+            adversary_step, state, jax.random.split(k_adversary, self.config.adversary_iterations)
+        )
         state = state.replace(stopped=stopped)
         # nanmean: an iteration in which no episode ended has a NaN episode_return.
         metrics = {**jax.tree.map(jnp.nanmean, protagonist), "episodes": jnp.sum(protagonist["episodes"])}
@@ -160,8 +172,15 @@ def make_rarl(config: RARLConfig, task: Task, model_axes: Any = None) -> RARL:
     adversary = make_actor_critic(static, adversary_space(forced))
     return RARL(
         config=config,
-        task=task, networks=protagonist, rollout=rollout,
+        task=task,
+        networks=protagonist,
+        rollout=rollout,
         update=make_ppo_update(protagonist, protagonist_config.static),
-        adversary=PPO(config=adversary_config, task=forced, networks=adversary, rollout=rollout,
-                      update=make_ppo_update(adversary, adversary_config.static)),
+        adversary=PPO(
+            config=adversary_config,
+            task=forced,
+            networks=adversary,
+            rollout=rollout,
+            update=make_ppo_update(adversary, adversary_config.static),
+        ),
     )

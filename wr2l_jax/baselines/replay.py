@@ -30,9 +30,9 @@ class Experience:
 @struct.dataclass
 class ReplayBuffer:
     """Attributes:
-      data: :class:`Experience` of capacity ``C`` (unwritten rows are zeros and never sampled).
-      position: ``[]`` int32 row the next transition is written to.
-      size: ``[]`` int32 rows written so far, at most ``C``.
+    data: :class:`Experience` of capacity ``C`` (unwritten rows are zeros and never sampled).
+    position: ``[]`` int32 row the next transition is written to.
+    size: ``[]`` int32 rows written so far, at most ``C``.
     """
 
     data: Experience
@@ -46,8 +46,9 @@ class ReplayBuffer:
 
 def init_buffer(capacity: int, obs_size: int, action_size: int) -> ReplayBuffer:
     zeros = lambda *shape: jnp.zeros((capacity, *shape), jnp.float32)  # noqa: E731
-    data = Experience(obs=zeros(obs_size), action=zeros(action_size), reward=zeros(), next_obs=zeros(obs_size),
-                      terminated=zeros())
+    data = Experience(
+        obs=zeros(obs_size), action=zeros(action_size), reward=zeros(), next_obs=zeros(obs_size), terminated=zeros()
+    )
     return ReplayBuffer(data=data, position=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
 
 
@@ -56,8 +57,9 @@ def add(buffer: ReplayBuffer, batch: Experience) -> ReplayBuffer:
     n, capacity = batch.reward.shape[0], buffer.capacity
     rows = (buffer.position + jnp.arange(n)) % capacity
     data = jax.tree.map(lambda stored, new: stored.at[rows].set(new.astype(stored.dtype)), buffer.data, batch)
-    return ReplayBuffer(data=data, position=(buffer.position + n) % capacity,
-                        size=jnp.minimum(buffer.size + n, capacity))
+    return ReplayBuffer(
+        data=data, position=(buffer.position + n) % capacity, size=jnp.minimum(buffer.size + n, capacity)
+    )
 
 
 def sample(buffer: ReplayBuffer, key: jax.Array, num: int) -> Experience:

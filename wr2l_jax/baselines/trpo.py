@@ -43,8 +43,15 @@ class TRPO(PPO):
     """PPO's rollout, iteration, stopping rule, acting and evaluation around TRPO's update (``self.update``)."""
 
 
-def natural_step(networks: ActorCritic, actor: dict, x: jax.Array, samples: Minibatch, advantage: jax.Array,
-                 hyper: TRPOHyper, static: TRPOStatic) -> tuple[dict, LineSearch, dict]:
+def natural_step(
+    networks: ActorCritic,
+    actor: dict,
+    x: jax.Array,
+    samples: Minibatch,
+    advantage: jax.Array,
+    hyper: TRPOHyper,
+    static: TRPOStatic,
+) -> tuple[dict, LineSearch, dict]:
     """The actor after one trust-region step on the flat samples ``[N]`` (``x`` their network inputs).
 
     Returns the new actor parameters, the line search's outcome and ``[]`` diagnostics.
@@ -66,15 +73,20 @@ def natural_step(networks: ActorCritic, actor: dict, x: jax.Array, samples: Mini
     direction = conjugate_gradient(fisher, grad, static.cg_iterations)
     curvature = direction @ fisher(direction)
     step = jnp.sqrt(2.0 * hyper.max_kl / jnp.maximum(curvature, 1e-12)) * direction
-    search = backtracking_line_search(surrogate, kl, theta0, step, hyper.max_kl, hyper.backtrack_ratio,
-                                      static.line_search_steps)
-    diagnostics = {"grad_norm": jnp.linalg.norm(grad), "expected_improvement": grad @ step,
-                   "entropy": jnp.mean(policy(search.theta).entropy())}
+    search = backtracking_line_search(
+        surrogate, kl, theta0, step, hyper.max_kl, hyper.backtrack_ratio, static.line_search_steps
+    )
+    diagnostics = {
+        "grad_norm": jnp.linalg.norm(grad),
+        "expected_improvement": grad @ step,
+        "entropy": jnp.mean(policy(search.theta).entropy()),
+    }
     return unravel(search.theta), search, diagnostics
 
 
-def fit_critic(networks: ActorCritic, static: TRPOStatic, state: TrainState, samples: Minibatch,
-               key: jax.Array) -> tuple[TrainState, jax.Array]:
+def fit_critic(
+    networks: ActorCritic, static: TRPOStatic, state: TrainState, samples: Minibatch, key: jax.Array
+) -> tuple[TrainState, jax.Array]:
     """``update_epochs`` passes of shuffled minibatch Adam steps on PPO's value loss; returns the mean loss.
 
     The optimiser state is PPO's, over both networks: the actor's gradient here is zero, so Adam leaves it as is.
@@ -111,8 +123,15 @@ def make_trpo_update(networks: ActorCritic, static: TRPOStatic) -> UpdateFn:
 
     def trpo_update(state: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainState, dict]:
         hyper = state.hyper
-        advantages, targets = gae_advantages(batch.reward * hyper.reward_scale, batch.value, batch.next_value,
-                                             batch.terminated, batch.done, hyper.gamma, hyper.gae_lambda)
+        advantages, targets = gae_advantages(
+            batch.reward * hyper.reward_scale,
+            batch.value,
+            batch.next_value,
+            batch.terminated,
+            batch.done,
+            hyper.gamma,
+            hyper.gae_lambda,
+        )
         samples = flatten_batch(batch, advantages, targets)
         advantage = losses.standardize(samples.advantage) if static.normalize_advantages else samples.advantage
         x = network_input(static, state.obs_stats, hyper, samples.obs)

@@ -49,8 +49,9 @@ _ENVS: list = []
 _POLICY: NumpyPolicy | None = None
 
 
-def _init_worker(gym_id: str, num_envs: int, policy: NumpyPolicy, iterations: int | None,
-                 ls_iterations: int | None) -> None:
+def _init_worker(
+    gym_id: str, num_envs: int, policy: NumpyPolicy, iterations: int | None, ls_iterations: int | None
+) -> None:
     import gymnasium
 
     global _ENVS, _POLICY
@@ -125,12 +126,22 @@ class CpuPipeline:
     ``gym_id`` e.g. ``Hopper-v5``; ``iterations``/``ls_iterations`` the solver caps (None: the XML's).
     """
 
-    def __init__(self, gym_id: str, policy: NumpyPolicy, workers: int, envs_per_worker: int,
-                 iterations: int | None = None, ls_iterations: int | None = None):
+    def __init__(
+        self,
+        gym_id: str,
+        policy: NumpyPolicy,
+        workers: int,
+        envs_per_worker: int,
+        iterations: int | None = None,
+        ls_iterations: int | None = None,
+    ):
         self.workers, self.envs_per_worker = workers, envs_per_worker
         self._pool = concurrent.futures.ProcessPoolExecutor(
-            workers, mp_context=multiprocessing.get_context("spawn"), initializer=_init_worker,
-            initargs=(gym_id, envs_per_worker, policy, iterations, ls_iterations))
+            workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_init_worker,
+            initargs=(gym_id, envs_per_worker, policy, iterations, ls_iterations),
+        )
 
     def __enter__(self) -> CpuPipeline:
         list(self._pool.map(_warm, range(self.workers)))

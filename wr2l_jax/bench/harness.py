@@ -80,8 +80,9 @@ def _training_config(env: str, quick: bool, batch: int | None) -> TrainConfig:
     config = preset(env, "smoke" if quick else "paper", chunk=1)
     if batch is None:
         return config
-    return dataclasses.replace(config, ppo=dataclasses.replace(
-        config.ppo, static=dataclasses.replace(config.ppo.static, num_envs=batch)))
+    return dataclasses.replace(
+        config, ppo=dataclasses.replace(config.ppo, static=dataclasses.replace(config.ppo.static, num_envs=batch))
+    )
 
 
 def bench_config(env: str | None = None, quick: bool = False, batch: int | None = None) -> BenchConfig:
@@ -92,13 +93,37 @@ def bench_config(env: str | None = None, quick: bool = False, batch: int | None 
         raise ValueError(f"env = {env!r}; allowed: {', '.join(GYM_IDS)}")
     cores = os.cpu_count() or 1
     if quick:
-        return BenchConfig(env=env, quick=True, train=_training_config(env, True, batch), raw_tasks=(env,),
-                           raw_steps=10, eval_systems=4, eval_episodes=2, eval_steps=50, cpu_workers=cores,
-                           cpu_envs_per_worker=2, cpu_eval_episodes=2, repeats=2, batch=batch)
+        return BenchConfig(
+            env=env,
+            quick=True,
+            train=_training_config(env, True, batch),
+            raw_tasks=(env,),
+            raw_steps=10,
+            eval_systems=4,
+            eval_episodes=2,
+            eval_steps=50,
+            cpu_workers=cores,
+            cpu_envs_per_worker=2,
+            cpu_eval_episodes=2,
+            repeats=2,
+            batch=batch,
+        )
     raw_tasks = tuple(dict.fromkeys((env, *MJX_TASKS)))
-    return BenchConfig(env=env, quick=False, train=_training_config(env, False, batch), raw_tasks=raw_tasks,
-                       raw_steps=50, eval_systems=1000, eval_episodes=20, eval_steps=1000, cpu_workers=cores,
-                       cpu_envs_per_worker=4, cpu_eval_episodes=8, repeats=2, batch=batch)
+    return BenchConfig(
+        env=env,
+        quick=False,
+        train=_training_config(env, False, batch),
+        raw_tasks=raw_tasks,
+        raw_steps=50,
+        eval_systems=1000,
+        eval_episodes=20,
+        eval_steps=1000,
+        cpu_workers=cores,
+        cpu_envs_per_worker=4,
+        cpu_eval_episodes=8,
+        repeats=2,
+        batch=batch,
+    )
 
 
 # --- 1. raw MJX throughput ----------------------------------------------------------------------------------------
@@ -140,27 +165,47 @@ def _training_programs(trainer: Trainer, state: TrainerState) -> dict[str, tuple
     }
 
 
-def _training_result(cfg: BenchConfig, trainer: Trainer, chunk_s: float, compile_s: float, chunk_metrics: dict,
-                     pieces: dict[str, float], adversary_iterations: int, ceiling: float) -> dict:
+def _training_result(
+    cfg: BenchConfig,
+    trainer: Trainer,
+    chunk_s: float,
+    compile_s: float,
+    chunk_metrics: dict,
+    pieces: dict[str, float],
+    adversary_iterations: int,
+    ceiling: float,
+) -> dict:
     """Env steps per outer iteration, throughput, time fractions and ratios from the measured times."""
     tc, wr2l = cfg.train, cfg.train.wr2l
     ppo_steps = tc.ppo_iterations * tc.ppo.static.batch_size
     adversary_steps = int(np.asarray(chunk_metrics["adversary_env_steps"])[0])
     steps = {"ppo": ppo_steps, "adversary": adversary_steps, "nominal_eval": trainer.eval_env_steps}
     steps["total"] = sum(steps.values())
-    per_outer = {"phase_one": pieces["phase_one"], "phase_two": pieces["ppo_run"],
-                 "nominal_eval": pieces["nominal_eval"]}
+    per_outer = {
+        "phase_one": pieces["phase_one"],
+        "phase_two": pieces["ppo_run"],
+        "nominal_eval": pieces["nominal_eval"],
+    }
     measured = sum(per_outer.values())
     sps = steps["total"] / chunk_s
     ppo_sps = ppo_steps / pieces["ppo_run"]
     return {
-        "config": {"env": tc.env, "profile": tc.profile, "batch": tc.ppo.static.num_envs,
-                   "num_steps": tc.ppo.static.num_steps, "ppo_iterations": tc.ppo_iterations,
-                   "update_epochs": tc.ppo.static.update_epochs, "num_minibatches": tc.ppo.static.num_minibatches,
-                   "outer_iterations": tc.outer_iterations, "grad_samples": wr2l.grad_samples,
-                   "adversary_iterations": wr2l.adversary_iterations, "step_sizes": wr2l.step_sizes,
-                   "episodes": wr2l.episodes, "episode_steps": wr2l.episode_steps,
-                   "hessian_samples": wr2l.hessian_samples},
+        "config": {
+            "env": tc.env,
+            "profile": tc.profile,
+            "batch": tc.ppo.static.num_envs,
+            "num_steps": tc.ppo.static.num_steps,
+            "ppo_iterations": tc.ppo_iterations,
+            "update_epochs": tc.ppo.static.update_epochs,
+            "num_minibatches": tc.ppo.static.num_minibatches,
+            "outer_iterations": tc.outer_iterations,
+            "grad_samples": wr2l.grad_samples,
+            "adversary_iterations": wr2l.adversary_iterations,
+            "step_sizes": wr2l.step_sizes,
+            "episodes": wr2l.episodes,
+            "episode_steps": wr2l.episode_steps,
+            "hessian_samples": wr2l.hessian_samples,
+        },
         "compile_s": compile_s,
         "outer_iteration_s": chunk_s,
         "env_steps_per_outer": steps,
@@ -207,10 +252,10 @@ def _test_set(task: Task) -> str:
 
 def _evaluation(cfg: BenchConfig, trainer: Trainer) -> _Evaluation:
     """Random test systems around φ0 (±50%, as Fig. 5) over :func:`_test_set` and their evaluator."""
-    systems = random_systems(trainer.task, cfg.eval_systems, _test_set(trainer.task), 0.5, seed=0,
-                             phi0=cfg.train.phi0)
-    evaluator = Evaluator(trainer.task, systems.parameterization, deterministic_act(trainer.ppo),
-                          cfg.eval_episodes, cfg.eval_steps)
+    systems = random_systems(trainer.task, cfg.eval_systems, _test_set(trainer.task), 0.5, seed=0, phi0=cfg.train.phi0)
+    evaluator = Evaluator(
+        trainer.task, systems.parameterization, deterministic_act(trainer.ppo), cfg.eval_episodes, cfg.eval_steps
+    )
     return _Evaluation(evaluator, systems, chunk_size_for(len(systems) + 1, cfg.eval_episodes))
 
 
@@ -227,28 +272,37 @@ def _time_evaluation(ev: _Evaluation, params: Any) -> tuple[float, float, EvalRe
     return first_s, time.perf_counter() - t0, result
 
 
-def _evaluation_result(cfg: BenchConfig, ev: _Evaluation, seconds: float, result: EvalResult,
-                       ceiling: float) -> dict:
+def _evaluation_result(cfg: BenchConfig, ev: _Evaluation, seconds: float, result: EvalResult, ceiling: float) -> dict:
     returns = np.concatenate([result.nominal[None], result.returns])  # [S + 1, K], φ0 first
     lengths = np.concatenate([result.nominal_lengths[None], result.lengths])
     stepped, live, full = result.stepped_world_steps, int(lengths.sum()), ev.full_length_world_steps
     return {
-        "systems": cfg.eval_systems, "episodes": cfg.eval_episodes, "max_steps": cfg.eval_steps,
-        "param_set": list(ev.systems.named), "system_draw": "random, phi0 * (1 + 0.5 U[-1, 1])",
+        "systems": cfg.eval_systems,
+        "episodes": cfg.eval_episodes,
+        "max_steps": cfg.eval_steps,
+        "param_set": list(ev.systems.named),
+        "system_draw": "random, phi0 * (1 + 0.5 U[-1, 1])",
         "policy": "PPO initialisation (untrained), deterministic mean action",
-        "chunk_systems": ev.chunk_size, "chunk_worlds": ev.chunk_worlds,
+        "chunk_systems": ev.chunk_size,
+        "chunk_worlds": ev.chunk_worlds,
         "seconds": seconds,
-        "stepped_world_steps": stepped, "live_world_steps": live, "full_length_world_steps": full,
-        "wasted_fraction": 1.0 - live / stepped, "saved_by_early_stop_fraction": 1.0 - stepped / full,
-        "stepped_env_steps_per_s": stepped / seconds, "live_env_steps_per_s": live / seconds,
-        "mean_return": float(returns.mean()), "mean_episode_length": float(lengths.mean()),
-        "ceiling_env_steps_per_s": ceiling, "stepped_ratio_to_ceiling": stepped / seconds / ceiling,
+        "stepped_world_steps": stepped,
+        "live_world_steps": live,
+        "full_length_world_steps": full,
+        "wasted_fraction": 1.0 - live / stepped,
+        "saved_by_early_stop_fraction": 1.0 - stepped / full,
+        "stepped_env_steps_per_s": stepped / seconds,
+        "live_env_steps_per_s": live / seconds,
+        "mean_return": float(returns.mean()),
+        "mean_episode_length": float(lengths.mean()),
+        "ceiling_env_steps_per_s": ceiling,
+        "stepped_ratio_to_ceiling": stepped / seconds / ceiling,
         "note": "wr2l_jax.evaluation.Evaluator steps every world of a chunk until the chunk's longest episode "
-                "ends: worlds whose episode ended before are stepped (results discarded) meanwhile; stepped "
-                "world-steps include phi0 and the padding of the last chunk; wasted_fraction = 1 - live/stepped; "
-                "saved_by_early_stop_fraction = 1 - stepped/full_length (what stopping a chunk early saved over "
-                "stepping every world max_steps). CPU envs stop at the end of an episode and do not pay for "
-                "ended episodes.",
+        "ends: worlds whose episode ended before are stepped (results discarded) meanwhile; stepped "
+        "world-steps include phi0 and the padding of the last chunk; wasted_fraction = 1 - live/stepped; "
+        "saved_by_early_stop_fraction = 1 - stepped/full_length (what stopping a chunk early saved over "
+        "stepping every world max_steps). CPU envs stop at the end of an episode and do not pay for "
+        "ended episodes.",
     }
 
 
@@ -273,21 +327,30 @@ def _cpu_result(cfg: BenchConfig, trainer: Trainer, state: TrainerState) -> dict
     gym_id = GYM_IDS[cfg.env]
     space = gymnasium.make(gym_id).action_space
     # The box of the Gymnasium env it drives (cartpole's network drives InvertedPendulum-v5 here).
-    policy = dataclasses.replace(numpy_policy(trainer.ppo, state.ppo), action_low=space.low.astype(np.float32),
-                                 action_high=space.high.astype(np.float32))
+    policy = dataclasses.replace(
+        numpy_policy(trainer.ppo, state.ppo),
+        action_low=space.low.astype(np.float32),
+        action_high=space.high.astype(np.float32),
+    )
     # The same solver caps as the MJX profile, so both sides simulate the same physics (cartpole has no profile).
     profile = PROFILES[cfg.train.profile] if cfg.env in MJX_TASKS else PROFILES["gym"]
     envs = cfg.cpu_workers * cfg.cpu_envs_per_worker
     rollout_steps = -(-cfg.train.ppo.static.batch_size // envs)  # ceil: at least one PPO batch in all
-    with CpuPipeline(gym_id, policy, cfg.cpu_workers, cfg.cpu_envs_per_worker, profile.iterations,
-                     profile.ls_iterations) as cpu:
+    with CpuPipeline(
+        gym_id, policy, cfg.cpu_workers, cfg.cpu_envs_per_worker, profile.iterations, profile.ls_iterations
+    ) as cpu:
         episodes = cpu.episodes(cfg.cpu_eval_episodes, cfg.eval_steps)
         rollout = cpu.rollout(rollout_steps)
     return {
-        "gym_id": gym_id, "same_task": cfg.env != "cartpole", "solver_profile": profile.name,
+        "gym_id": gym_id,
+        "same_task": cfg.env != "cartpole",
+        "solver_profile": profile.name,
         "systems": "nominal (the Gymnasium XML); per-step cost does not depend on φ",
-        "workers": cfg.cpu_workers, "envs_per_worker": cfg.cpu_envs_per_worker, "cpu_count": os.cpu_count(),
-        "cpu_model": _cpu_model(), "layout": "one process per core, no per-step synchronisation between processes",
+        "workers": cfg.cpu_workers,
+        "envs_per_worker": cfg.cpu_envs_per_worker,
+        "cpu_count": os.cpu_count(),
+        "cpu_model": _cpu_model(),
+        "layout": "one process per core, no per-step synchronisation between processes",
         "evaluation": {**_cpu_run_dict(episodes), "mean_episode_length": episodes.steps / max(episodes.episodes, 1)},
         "rollout": {**_cpu_run_dict(rollout), "ppo_batch": cfg.train.ppo.static.batch_size},
     }
@@ -361,27 +424,31 @@ def run_bench(cfg: BenchConfig, command: str = "", on_part=None) -> dict:
     _log(f"{len(programs)} other programs compiled in {time.perf_counter() - t0:.1f} s")
 
     raw = []
-    for case, (fn, args, secs) in zip(raw_cases, compiled[:len(raw_cases)], strict=True):
+    for case, (fn, args, secs) in zip(raw_cases, compiled[: len(raw_cases)], strict=True):
         seconds, _ = median_seconds(fn, args, cfg.repeats)
-        raw.append({**dataclasses.asdict(case), "env_steps_per_s": case.batch * case.steps / seconds,
-                    "compile_s": secs})
+        raw.append(
+            {**dataclasses.asdict(case), "env_steps_per_s": case.batch * case.steps / seconds, "compile_s": secs}
+        )
     chunk_s, (_, chunk_metrics) = median_seconds(chunk, (state,), cfg.repeats)
     piece_s, adversary_iterations = {}, 0
-    for name, (fn, args, _) in zip(pieces, compiled[len(raw_cases):], strict=True):
+    for name, (fn, args, _) in zip(pieces, compiled[len(raw_cases) :], strict=True):
         piece_s[name], out = median_seconds(fn, args, cfg.repeats)
         if name == "phase_one":
             adversary_iterations = int(out.iteration)
     part(raw=raw)
     ceiling = _ceiling(raw, cfg.env, cfg.train.ppo.static.num_envs, per_world_phi=False)
-    training = _training_result(cfg, trainer, chunk_s, compile_s, jax.device_get(chunk_metrics), piece_s,
-                                adversary_iterations, ceiling)
+    training = _training_result(
+        cfg, trainer, chunk_s, compile_s, jax.device_get(chunk_metrics), piece_s, adversary_iterations, ceiling
+    )
     _log(f"training {training['env_steps_per_s']:,.0f} env-steps/s")
     part(training=training)
 
     first_chunk_s, eval_s, eval_out = _time_evaluation(ev, state.ppo)
     eval_ceiling = _ceiling(raw, cfg.env, ev.chunk_worlds, per_world_phi=True)
-    evaluation = {**_evaluation_result(cfg, ev, eval_s, eval_out, eval_ceiling),
-                  "first_chunk_with_compile_s": first_chunk_s}
+    evaluation = {
+        **_evaluation_result(cfg, ev, eval_s, eval_out, eval_ceiling),
+        "first_chunk_with_compile_s": first_chunk_s,
+    }
     _log(f"evaluation {evaluation['stepped_env_steps_per_s']:,.0f} stepped env-steps/s")
     part(evaluation=evaluation)
 
@@ -400,8 +467,14 @@ class _Row(NamedTuple):
 def format_table(result: dict) -> str:
     """The short text table ``wr2l bench`` prints."""
     t, e, c, r = result["training"], result["evaluation"], result["cpu"], result["ratios"]
-    rows = [_Row(f"raw {x['task']} B={x['batch']}{' per-world φ' if x['per_world_phi'] else ''}",
-                 x["env_steps_per_s"], "env-steps/s") for x in result["raw"]]
+    rows = [
+        _Row(
+            f"raw {x['task']} B={x['batch']}{' per-world φ' if x['per_world_phi'] else ''}",
+            x["env_steps_per_s"],
+            "env-steps/s",
+        )
+        for x in result["raw"]
+    ]
     rows += [
         _Row(f"training {t['config']['env']} B={t['config']['batch']}", t["env_steps_per_s"], "env-steps/s"),
         _Row("  PPO only (ppo.run)", t["ppo_env_steps_per_s"], "env-steps/s"),

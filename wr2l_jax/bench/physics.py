@@ -80,8 +80,7 @@ def _take(tree, axes, n):
     """The first ``n`` worlds of a batched pytree (leaves with in_axes ``None`` are shared and kept)."""
     if axes is None:
         return tree
-    return jax.tree.map(lambda leaf, ax: leaf if ax is None else leaf[:n], tree, axes,
-                        is_leaf=lambda x: x is None)
+    return jax.tree.map(lambda leaf, ax: leaf if ax is None else leaf[:n], tree, axes, is_leaf=lambda x: x is None)
 
 
 def throughput_program(case: ThroughputCase, max_batch: int | None = None) -> tuple[Callable, tuple]:
@@ -97,8 +96,9 @@ def throughput_program(case: ThroughputCase, max_batch: int | None = None) -> tu
 
     def run(models, states, key):
         def body(states, k):
-            actions = jax.random.uniform(k, (case.batch, task.action_size), minval=task.action_low,
-                                         maxval=task.action_high)
+            actions = jax.random.uniform(
+                k, (case.batch, task.action_size), minval=task.action_low, maxval=task.action_high
+            )
             return step(models, states, actions), None
 
         states, _ = jax.lax.scan(body, states, jax.random.split(key, case.steps))
@@ -153,10 +153,12 @@ def fidelity_program(task_name: str, profile: str, worlds: int, horizon: int) ->
     def run(key, qpos_noise):
         key_reset, key_act = jax.random.split(key)
         states = jax.vmap(task.reset, in_axes=(None, 0))(model, jax.random.split(key_reset, worlds))
-        states = jax.vmap(task.reset_to, in_axes=(None, 0, 0))(model, states.physics.qpos + qpos_noise,
-                                                               states.physics.qvel)
-        actions = jax.random.uniform(key_act, (horizon, worlds, task.action_size), minval=task.action_low,
-                                     maxval=task.action_high)
+        states = jax.vmap(task.reset_to, in_axes=(None, 0, 0))(
+            model, states.physics.qpos + qpos_noise, states.physics.qvel
+        )
+        actions = jax.random.uniform(
+            key_act, (horizon, worlds, task.action_size), minval=task.action_low, maxval=task.action_high
+        )
 
         def body(carry, a):
             states, ret, alive = carry

@@ -20,8 +20,12 @@ COMMANDS: list[Callable] = [add_params, add_train, add_eval, add_bench, add_ball
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="wr2l", description="Wasserstein Robust RL on JAX + MuJoCo MJX")
-    parser.add_argument("--compile-cache", metavar="DIR", default=None,
-                        help=f"persistent compilation cache (default ${compile_cache.ENV} or ~/.cache/wr2l_jax/xla)")
+    parser.add_argument(
+        "--compile-cache",
+        metavar="DIR",
+        default=None,
+        help=f"persistent compilation cache (default ${compile_cache.ENV} or ~/.cache/wr2l_jax/xla)",
+    )
     parser.add_argument("--no-compile-cache", action="store_true", help="compile every program afresh")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in COMMANDS:

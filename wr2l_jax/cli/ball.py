@@ -22,8 +22,10 @@ def _config(args: argparse.Namespace):
     if os.path.isdir(args.target):
         path = os.path.join(args.target, "config.json")
         if not os.path.exists(path):
-            raise ValueError(f"{args.target} is not a run directory: no config.json; allowed: a run directory or "
-                             f"one of {', '.join(TASK_NAMES)}")
+            raise ValueError(
+                f"{args.target} is not a run directory: no config.json; allowed: a run directory or "
+                f"one of {', '.join(TASK_NAMES)}"
+            )
         with open(path) as f:
             config = TrainConfig.from_json(json.load(f))
         return dataclasses.replace(config, algo="wr2l")
@@ -53,17 +55,33 @@ def cmd_ball(args: argparse.Namespace) -> int:
     epsilons = args.epsilon or [w.epsilon]
     reaches = {eps: ball_reach(ball, trainer.coords, eps) for eps in epsilons}
     if args.json:
-        print(json.dumps({"env": config.env, "params": list(names), "hessian": w.hessian,
-                          "state_scale": w.state_scale, "bucket": [w.bucket_envs, w.bucket_steps],
-                          "h0": np.asarray(ball.hessian).tolist(), "eigenvalues": eigenvalues.tolist(),
-                          "floored": int(floored),
-                          "reach": {f"{eps:g}": {k: v.tolist() for k, v in r._asdict().items()}
-                                    for eps, r in reaches.items()}}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "env": config.env,
+                    "params": list(names),
+                    "hessian": w.hessian,
+                    "state_scale": w.state_scale,
+                    "bucket": [w.bucket_envs, w.bucket_steps],
+                    "h0": np.asarray(ball.hessian).tolist(),
+                    "eigenvalues": eigenvalues.tolist(),
+                    "floored": int(floored),
+                    "reach": {
+                        f"{eps:g}": {k: v.tolist() for k, v in r._asdict().items()} for eps, r in reaches.items()
+                    },
+                },
+                indent=2,
+            )
+        )
         return 0
-    print(f"{config.env}, parameters {', '.join(names)}; H0 by {w.hessian} on a {w.bucket_envs}×{w.bucket_steps} "
-          f"bucket at φ0, state scale {w.state_scale}, seed {config.seed}")
-    print(f"H0 eigenvalues (normalised coordinates x = (φ − φ0)/scale): "
-          f"{', '.join(f'{v:.4g}' for v in eigenvalues)}; floored: {int(floored)}")
+    print(
+        f"{config.env}, parameters {', '.join(names)}; H0 by {w.hessian} on a {w.bucket_envs}×{w.bucket_steps} "
+        f"bucket at φ0, state scale {w.state_scale}, seed {config.seed}"
+    )
+    print(
+        f"H0 eigenvalues (normalised coordinates x = (φ − φ0)/scale): "
+        f"{', '.join(f'{v:.4g}' for v in eigenvalues)}; floored: {int(floored)}"
+    )
     for eps, reach in reaches.items():
         print()
         print(format_reach(reach, names, units, eps))
@@ -74,8 +92,12 @@ def add_ball(sub) -> None:
     p = sub.add_parser("ball", help="what a Wasserstein ball of radius epsilon reaches, in parameter units")
     p.add_argument("target", metavar="ENV_OR_RUN", help="a task name or a run directory")
     p.add_argument("--epsilon", type=float, nargs="+", default=None, help="radii (default: the config's)")
-    p.add_argument("--preset", default="paper", choices=("paper", "smoke"),
-                   help="for a task name: the preset whose bucket and H0 settings are used (default paper)")
+    p.add_argument(
+        "--preset",
+        default="paper",
+        choices=("paper", "smoke"),
+        help="for a task name: the preset whose bucket and H0 settings are used (default paper)",
+    )
     p.add_argument("--params", default=None, help="for a task name: the parameter set (default the preset's)")
     p.add_argument("--hessian", default=None, choices=("gauss_newton", "zero_order"))
     p.add_argument("--state-scale", default=None, choices=("raw", "bucket_std"))

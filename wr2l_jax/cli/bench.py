@@ -13,8 +13,12 @@ from wr2l_jax.bench.cpu_pipeline import GYM_IDS
 def _command(args: argparse.Namespace) -> str:
     """The command line that reproduces this run (rebuilt from the parsed flags, so in-process calls record it too)."""
     words = ["wr2l", "bench"] + (["--quick"] if args.quick else []) + ["--out", args.out]
-    words += [w for flag, value in (("--env", args.env), ("--batch", args.batch)) if value is not None
-              for w in (flag, str(value))]
+    words += [
+        w
+        for flag, value in (("--env", args.env), ("--batch", args.batch))
+        if value is not None
+        for w in (flag, str(value))
+    ]
     return shlex.join(words)
 
 
@@ -40,7 +44,11 @@ def add_bench(sub) -> None:
     p = sub.add_parser("bench", help="measure raw MJX, training, evaluation and CPU-pipeline speed; write bench.json")
     p.add_argument("--quick", action="store_true", help="tiny sizes (default env cartpole): checks the harness on CPU")
     p.add_argument("--out", default=os.environ.get("OUT", "."), help="directory of bench.json (default $OUT or .)")
-    p.add_argument("--env", default=None, choices=sorted(GYM_IDS),
-                   help="task trained and evaluated (default hopper; cartpole with --quick)")
+    p.add_argument(
+        "--env",
+        default=None,
+        choices=sorted(GYM_IDS),
+        help="task trained and evaluated (default hopper; cartpole with --quick)",
+    )
     p.add_argument("--batch", type=int, default=None, help="training batch (parallel worlds) instead of the preset's")
     p.set_defaults(func=cmd_bench)

@@ -20,8 +20,11 @@ def _systems_builder(args: argparse.Namespace):
     """``build(task, phi0) -> TestSystems`` for the one source of systems the arguments name."""
     from wr2l_jax.evaluation import grid_systems, parse_sweep, random_systems, sweep_systems
 
-    given = [flag for flag, value in (("--sweep", args.sweep), ("--grid", args.grid), ("--random", args.random))
-             if value is not None]
+    given = [
+        flag
+        for flag, value in (("--sweep", args.sweep), ("--grid", args.grid), ("--random", args.random))
+        if value is not None
+    ]
     if len(given) != 1:
         raise ValueError(f"give exactly one of --sweep, --grid, --random (got {', '.join(given) or 'none'})")
     if args.random is None and (args.set is not None or args.scale is not None):
@@ -59,35 +62,63 @@ def cmd_eval(args: argparse.Namespace) -> int:
     out = args.out or os.path.join(args.runs[0], "eval")
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
-    evaluations = evaluate_runs(runs, build, jax.random.PRNGKey(args.seed), episodes=args.episodes,
-                                max_steps=args.max_steps, chunk_size=args.chunk_size, progress=True, mesh=mesh)
+    evaluations = evaluate_runs(
+        runs,
+        build,
+        jax.random.PRNGKey(args.seed),
+        episodes=args.episodes,
+        max_steps=args.max_steps,
+        chunk_size=args.chunk_size,
+        progress=True,
+        mesh=mesh,
+    )
     wall = time.perf_counter() - t0
     env = runs[0].config.env
     write_json(os.path.join(out, "eval.json"), evaluations, env=env, episodes=args.episodes, max_steps=args.max_steps)
     write_csv(os.path.join(out, "eval.csv"), evaluations)
-    plot_systems(os.path.join(out, "eval.png"), evaluations[0].systems, series_of(evaluations),
-                 title=f"{env}: {evaluations[0].systems.kind} of {', '.join(evaluations[0].systems.named)}")
+    plot_systems(
+        os.path.join(out, "eval.png"),
+        evaluations[0].systems,
+        series_of(evaluations),
+        title=f"{env}: {evaluations[0].systems.kind} of {', '.join(evaluations[0].systems.named)}",
+    )
     for e in evaluations:
         s = e.to_json()["summary"]
-        print(f"{e.meta['label']}: at φ0 {s['nominal']:.1f}  mean {s['mean']:.1f}  worst {s['worst']:.1f}  "
-              f"CVaR10 {s['cvar10']:.1f}  ({s['num_systems']} systems × {s['episodes']} episodes)")
+        print(
+            f"{e.meta['label']}: at φ0 {s['nominal']:.1f}  mean {s['mean']:.1f}  worst {s['worst']:.1f}  "
+            f"CVaR10 {s['cvar10']:.1f}  ({s['num_systems']} systems × {s['episodes']} episodes)"
+        )
     print(f"wrote {out}/eval.json, eval.csv, eval.png in {wall:.1f} s (compile included)")
     return 0
 
 
 def add_eval(sub) -> None:
     """Register ``wr2l eval`` on the subparsers ``sub``."""
-    p = sub.add_parser("eval", help="evaluate trained runs on swept, listed or random test systems",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "eval",
+        help="evaluate trained runs on swept, listed or random test systems",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("runs", nargs="+", metavar="RUN_DIR", help="run directories of `wr2l train` (one task)")
-    p.add_argument("--sweep", action="append", default=None, metavar="NAME=LO:HI:N",
-                   help="N evenly spaced values of a parameter from LO to HI; repeat for a full grid")
+    p.add_argument(
+        "--sweep",
+        action="append",
+        default=None,
+        metavar="NAME=LO:HI:N",
+        help="N evenly spaced values of a parameter from LO to HI; repeat for a full grid",
+    )
     p.add_argument("--grid", default=None, metavar="FILE.json", help='JSON list of systems [{"name": value}, ...]')
     p.add_argument("--random", type=int, default=None, metavar="N", help="N random systems around φ0")
-    p.add_argument("--set", default=None, help="parameters --random varies: a named set or comma-separated names "
-                                               "(default high)")
-    p.add_argument("--scale", type=float, default=None,
-                   help="--random half-width relative to φ0: φ0·(1 + S·U[-1, 1]) per coordinate (default 0.5)")
+    p.add_argument(
+        "--set", default=None, help="parameters --random varies: a named set or comma-separated names (default high)"
+    )
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help="--random half-width relative to φ0: φ0·(1 + S·U[-1, 1]) per coordinate (default 0.5)",
+    )
     p.add_argument("--systems-seed", type=int, default=0, help="seed of the --random draw")
     p.add_argument("--episodes", type=int, default=20, help="episodes per system (default 20)")
     p.add_argument("--max-steps", type=int, default=1000, help="step cap of an episode (default 1000)")

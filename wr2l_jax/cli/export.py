@@ -18,15 +18,20 @@ def cmd_export(args: argparse.Namespace) -> int:
     policy = run_policy(load_run(args.run))
     policy.save(out)
     about = policy.metadata()
-    print(f"wrote {out}: {about['task']} ({about['gym_id']}), actor {about['policy']['actor_layers']} "
-          f"{about['policy']['activation']}, phi0 {about['phi0'] or 'the model reference'}, "
-          f"profile {about['profile']}")
+    print(
+        f"wrote {out}: {about['task']} ({about['gym_id']}), actor {about['policy']['actor_layers']} "
+        f"{about['policy']['activation']}, phi0 {about['phi0'] or 'the model reference'}, "
+        f"profile {about['profile']}"
+    )
     return 0
 
 
 def add_export(sub) -> None:
-    p = sub.add_parser("export", help="write a run's policy (weights, observation statistics, metadata) to one .npz "
-                                      "that runs with numpy alone (wr2l_jax.export.NumpyPolicy)")
+    p = sub.add_parser(
+        "export",
+        help="write a run's policy (weights, observation statistics, metadata) to one .npz "
+        "that runs with numpy alone (wr2l_jax.export.NumpyPolicy)",
+    )
     p.add_argument("run", metavar="RUN_DIR", help="a run directory of `wr2l train`")
     p.add_argument("--out", default=None, help="the .npz to write (default RUN_DIR/policy.npz)")
     p.set_defaults(func=cmd_export)
@@ -40,15 +45,16 @@ def parse_phi(text: str) -> tuple[str, float]:
     except ValueError:
         number = math.nan
     if not sep or not name.strip() or not math.isfinite(number):
-        raise ValueError(f"--phi {text!r} is not NAME=V with a finite number V (e.g. pole.length=1.2); the names "
-                         f"are listed by `wr2l params ENV`")
+        raise ValueError(
+            f"--phi {text!r} is not NAME=V with a finite number V (e.g. pole.length=1.2); the names "
+            f"are listed by `wr2l params ENV`"
+        )
     return name.strip(), number
 
 
 def _row(label: str, episodes) -> str:
     r = episodes.returns
-    return (f"{label:<24}{r.mean():>10.1f}{r.std():>9.1f}{r.min():>9.1f}{r.max():>9.1f}"
-            f"{episodes.lengths.mean():>13.1f}")
+    return f"{label:<24}{r.mean():>10.1f}{r.std():>9.1f}{r.min():>9.1f}{r.max():>9.1f}{episodes.lengths.mean():>13.1f}"
 
 
 def _difference(label: str, jax_episodes, gym) -> str:
@@ -98,17 +104,36 @@ def cmd_play(args: argparse.Namespace) -> int:
 
 
 def add_play(sub) -> None:
-    p = sub.add_parser("play", help="a run's deterministic policy: its returns in MJX and, with --gym, in "
-                                    "Gymnasium's own environment under the same phi")
+    p = sub.add_parser(
+        "play",
+        help="a run's deterministic policy: its returns in MJX and, with --gym, in "
+        "Gymnasium's own environment under the same phi",
+    )
     p.add_argument("run", metavar="RUN_DIR", help="a run directory of `wr2l train`")
-    p.add_argument("--gym", action="store_true",
-                   help="also play the exported numpy policy in Gymnasium's v5 environment on CPU MuJoCo "
-                        "(CartPole-v1 for the cart-poles) with the same phi and solver profile")
-    p.add_argument("--phi", action="append", default=[], metavar="NAME=V",
-                   help="a dynamics parameter (repeatable), on top of the run's phi0 overrides")
+    p.add_argument(
+        "--gym",
+        action="store_true",
+        help="also play the exported numpy policy in Gymnasium's v5 environment on CPU MuJoCo "
+        "(CartPole-v1 for the cart-poles) with the same phi and solver profile",
+    )
+    p.add_argument(
+        "--phi",
+        action="append",
+        default=[],
+        metavar="NAME=V",
+        help="a dynamics parameter (repeatable), on top of the run's phi0 overrides",
+    )
     p.add_argument("--episodes", type=int, default=20, help="episodes in each simulator (default 20)")
-    p.add_argument("--seed", type=int, default=0,
-                   help="MJX keys PRNGKey(S); Gymnasium episode i resets with seed S + i (default 0)")
-    p.add_argument("--video", default=None, metavar="FILE.mp4",
-                   help="with --gym: record one Gymnasium episode (needs MUJOCO_GL=egl or osmesa, and imageio[ffmpeg])")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="MJX keys PRNGKey(S); Gymnasium episode i resets with seed S + i (default 0)",
+    )
+    p.add_argument(
+        "--video",
+        default=None,
+        metavar="FILE.mp4",
+        help="with --gym: record one Gymnasium episode (needs MUJOCO_GL=egl or osmesa, and imageio[ffmpeg])",
+    )
     p.set_defaults(func=cmd_play)

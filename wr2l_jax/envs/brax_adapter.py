@@ -35,8 +35,14 @@ class FixedPhiBraxEnv(brax_base.Env):
         return self._wrap(self.task.step(self.model, state.info["wr2l_state"], action))
 
     def _wrap(self, s) -> brax_base.State:
-        return brax_base.State(pipeline_state=s.physics, obs=s.obs, reward=s.reward, done=s.terminated,
-                               metrics=dict(s.metrics), info={"wr2l_state": s})
+        return brax_base.State(
+            pipeline_state=s.physics,
+            obs=s.obs,
+            reward=s.reward,
+            done=s.terminated,
+            metrics=dict(s.metrics),
+            info={"wr2l_state": s},
+        )
 
     @property
     def observation_size(self) -> int:

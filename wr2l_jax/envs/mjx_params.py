@@ -103,8 +103,14 @@ def geom_masses(mj_model: mujoco.MjModel) -> list[GeomMass]:
         volume = sum(float(capsule_volume(*mj_model.geom_size[g, :2])) for g in ids)
         density = float(mj_model.body_mass[b]) / volume
         out += [
-            GeomMass(g, b, *map(float, mj_model.geom_size[g, :2]), mj_model.geom_pos[g].copy(),
-                     mj_model.geom_quat[g].copy(), density)
+            GeomMass(
+                g,
+                b,
+                *map(float, mj_model.geom_size[g, :2]),
+                mj_model.geom_pos[g].copy(),
+                mj_model.geom_quat[g].copy(),
+                density,
+            )
             for g in ids
         ]
     return out
@@ -139,8 +145,11 @@ def build_spec(task: str, mj_model: mujoco.MjModel, tp: TaskParams) -> ParamSpec
     density_geoms: dict[str, tuple[int, ...]] = {}
     for body in tp.bodies:
         b = _body_id(mj_model, body)
-        ids = tuple(g for g in geoms if geoms[g].body_id == b and _name(mj_model, mujoco.mjtObj.mjOBJ_GEOM, g)
-                    not in tp.geom_densities)
+        ids = tuple(
+            g
+            for g in geoms
+            if geoms[g].body_id == b and _name(mj_model, mujoco.mjtObj.mjOBJ_GEOM, g) not in tp.geom_densities
+        )
         density_geoms[body] = ids
     for gname in tp.geom_densities:
         density_geoms[gname] = (mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, gname),)
@@ -163,8 +172,9 @@ def build_spec(task: str, mj_model: mujoco.MjModel, tp: TaskParams) -> ParamSpec
             ("armature", "kg" if slide else "kg*m^2", float(mj_model.dof_armature[dof])),
         ):
             entries.append(
-                ParamEntry(f"{joint}.{quantity}", quantity, joint, unit, value, 0.0,
-                           max(_JOINT_RANGE_SCALE * value, 1.0))
+                ParamEntry(
+                    f"{joint}.{quantity}", quantity, joint, unit, value, 0.0, max(_JOINT_RANGE_SCALE * value, 1.0)
+                )
             )
     if tp.ground_geom is not None:
         mu = max(float(mj_model.geom_friction[_geom_id(mj_model, g), 0]) for g in (tp.ground_geom, *tp.foot_geoms))
@@ -175,8 +185,9 @@ def build_spec(task: str, mj_model: mujoco.MjModel, tp: TaskParams) -> ParamSpec
         body = _name(mj_model, mujoco.mjtObj.mjOBJ_BODY, g.body_id)
         entries.append(ParamEntry("pole.length", "length", body, "m", length, 0.05, 10.0))
     apply_fn = _make_apply(mj_model, tp, geoms, density_geoms)
-    return ParamSpec(task=task, entries=tuple(entries), sets={k: tuple(v) for k, v in tp.sets.items()},
-                     apply_fn=apply_fn)
+    return ParamSpec(
+        task=task, entries=tuple(entries), sets={k: tuple(v) for k, v in tp.sets.items()}, apply_fn=apply_fn
+    )
 
 
 def _body_id(m, name):
@@ -195,8 +206,11 @@ def _geom_id(m, name):
 
 def _make_apply(mj_model, tp: TaskParams, geoms: dict[int, GeomMass], density_geoms):
     """The task's ``apply_fn(model, values) -> model``; all indices static, values traced scalars."""
-    foot_friction = max(float(mj_model.geom_friction[_geom_id(mj_model, g), 0]) for g in (tp.ground_geom,
-                        *tp.foot_geoms)) if tp.ground_geom else None
+    foot_friction = (
+        max(float(mj_model.geom_friction[_geom_id(mj_model, g), 0]) for g in (tp.ground_geom, *tp.foot_geoms))
+        if tp.ground_geom
+        else None
+    )
     pole_id = _geom_id(mj_model, tp.pole_geom) if tp.pole_geom else None
 
     def apply_fn(model: mjx.Model, values: Mapping[str, jax.Array]) -> mjx.Model:
@@ -263,8 +277,14 @@ def _write_bodies(model, geoms, scale, half, bodies, pole_id):
                 geom_pos = geom_pos.at[g].set(pos)
                 geom_rbound = geom_rbound.at[g].set(gm.radius + half[g])
             rho = gm.density * scale[g]
-            parts.append((rho * capsule_volume(gm.radius, half[g]), pos, jnp.asarray(rot),
-                          rho * capsule_unit_inertia(gm.radius, half[g])))
+            parts.append(
+                (
+                    rho * capsule_volume(gm.radius, half[g]),
+                    pos,
+                    jnp.asarray(rot),
+                    rho * capsule_unit_inertia(gm.radius, half[g]),
+                )
+            )
         total = sum(p[0] for p in parts)
         com = sum(p[0] * p[1] for p in parts) / total
         if len(parts) == 1:
@@ -272,8 +292,11 @@ def _write_bodies(model, geoms, scale, half, bodies, pole_id):
             _, pos, _, diag = parts[0]
             body_quat, body_diag = jnp.asarray(geoms[ids[0]].quat), diag
         else:
-            tensor = sum(rot @ jnp.diag(diag) @ rot.T + m * (jnp.dot(p - com, p - com) * jnp.eye(3)
-                         - jnp.outer(p - com, p - com)) for m, p, rot, diag in parts)
+            tensor = sum(
+                rot @ jnp.diag(diag) @ rot.T
+                + m * (jnp.dot(p - com, p - com) * jnp.eye(3) - jnp.outer(p - com, p - com))
+                for m, p, rot, diag in parts
+            )
             body_diag, vecs = jnp.linalg.eigh(tensor)
             vecs = vecs * jnp.sign(jnp.linalg.det(vecs))
             body_quat = _mat_to_quat(vecs)
@@ -281,8 +304,15 @@ def _write_bodies(model, geoms, scale, half, bodies, pole_id):
         ipos = ipos.at[b].set(com)
         iquat = iquat.at[b].set(body_quat)
         inertia = inertia.at[b].set(body_diag)
-    return model.replace(body_mass=mass, body_ipos=ipos, body_iquat=iquat, body_inertia=inertia,
-                         geom_size=geom_size, geom_pos=geom_pos, geom_rbound=geom_rbound)
+    return model.replace(
+        body_mass=mass,
+        body_ipos=ipos,
+        body_iquat=iquat,
+        body_inertia=inertia,
+        geom_size=geom_size,
+        geom_pos=geom_pos,
+        geom_rbound=geom_rbound,
+    )
 
 
 def recompute_constants(model: mjx.Model) -> mjx.Model:
@@ -314,8 +344,7 @@ def recompute_constants(model: mjx.Model) -> mjx.Model:
     weights = jax.vmap(body_weights)(jnp.arange(nbody))
     static = np.asarray(model.body_weldid) == 0
     body_invweight0 = jnp.where(static[:, None], 0.0, weights)
-    return model.replace(body_subtreemass=subtreemass, body_invweight0=body_invweight0,
-                         dof_invweight0=dof_invweight0)
+    return model.replace(body_subtreemass=subtreemass, body_invweight0=body_invweight0, dof_invweight0=dof_invweight0)
 
 
 def _dof_averaging(model) -> np.ndarray:

@@ -40,8 +40,12 @@ PROFILES = {
     "fast": SolverProfile("fast", iterations=4, ls_iterations=8, description="Newton, 4 iterations, 8 line-search"),
     # Measured unfit for training (docs/benchmarks.md): HalfCheetah diverged to NaN, hopper episode lengths
     # disagreed with gym's in 44% of worlds. Kept as a speed reference for benchmarks.
-    "fastest": SolverProfile("fastest", iterations=1, ls_iterations=4,
-                             description="Newton, 1 iteration, 4 line-search (speed reference only: diverges)"),
+    "fastest": SolverProfile(
+        "fastest",
+        iterations=1,
+        ls_iterations=4,
+        description="Newton, 1 iteration, 4 line-search (speed reference only: diverges)",
+    ),
 }
 DEFAULT_PROFILE = "fast"
 
@@ -111,8 +115,15 @@ class MjxTask(Task):
         data = mjx.make_data(model).replace(qpos=qpos, qvel=qvel)
         data = mjx.forward(model, data)
         zero = jnp.zeros((), qpos.dtype)
-        return EnvState(physics=data, obs=self.observe(data), reward=zero, terminated=zero, truncated=zero,
-                        steps=jnp.zeros((), jnp.int32), metrics=self.zero_metrics(zero))
+        return EnvState(
+            physics=data,
+            obs=self.observe(data),
+            reward=zero,
+            terminated=zero,
+            truncated=zero,
+            steps=jnp.zeros((), jnp.int32),
+            metrics=self.zero_metrics(zero),
+        )
 
     def step(self, model: mjx.Model, state: EnvState, action: jax.Array) -> EnvState:
         before = state.physics
@@ -121,8 +132,15 @@ class MjxTask(Task):
         steps = state.steps + 1
         terminated = terminated.astype(reward.dtype)
         truncated = ((steps >= self.max_steps) & (terminated == 0)).astype(reward.dtype)
-        return EnvState(physics=after, obs=self.observe(after), reward=reward, terminated=terminated,
-                        truncated=truncated, steps=steps, metrics=metrics)
+        return EnvState(
+            physics=after,
+            obs=self.observe(after),
+            reward=reward,
+            terminated=terminated,
+            truncated=truncated,
+            steps=steps,
+            metrics=metrics,
+        )
 
     def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> mjx.Data:
         """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``)."""
@@ -162,8 +180,13 @@ class _Locomotion(MjxTask):
         healthy = self.is_healthy(after)
         survive = self.healthy_reward * healthy.astype(x_velocity.dtype)
         reward = x_velocity + survive - ctrl_cost
-        metrics = {"x_position": after.qpos[0], "x_velocity": x_velocity, "reward_forward": x_velocity,
-                   "reward_ctrl": -ctrl_cost, "reward_survive": survive}
+        metrics = {
+            "x_position": after.qpos[0],
+            "x_velocity": x_velocity,
+            "reward_forward": x_velocity,
+            "reward_ctrl": -ctrl_cost,
+            "reward_survive": survive,
+        }
         return reward, ~healthy, metrics
 
     def zero_metrics(self, zero):
@@ -177,8 +200,12 @@ def _between(x, lo, hi):
 def _paper_sets(bodies, joints, extra_densities=(), one_d=True) -> dict[str, tuple[str, ...]]:
     """The paper's Table 1 for a locomotion task: ``1d`` torso density, ``2d`` + ground friction, ``high`` every
     density, armature and damping plus the ground friction."""
-    high = (*(f"{b}.density" for b in (*bodies, *extra_densities)), *(f"{j}.armature" for j in joints),
-            *(f"{j}.damping" for j in joints), "ground.friction")
+    high = (
+        *(f"{b}.density" for b in (*bodies, *extra_densities)),
+        *(f"{j}.armature" for j in joints),
+        *(f"{j}.damping" for j in joints),
+        "ground.friction",
+    )
     sets = {"1d": ("torso.density",)} if one_d else {}
     return {**sets, "2d": ("torso.density", "ground.friction"), "high": high}
 
@@ -191,9 +218,14 @@ class Hopper(_Locomotion):
     name = "hopper"
     obs_size = 11
     spec = GymSpec(
-        xml="hopper.xml", frame_skip=4, reset_noise=5e-3,
+        xml="hopper.xml",
+        frame_skip=4,
+        reset_noise=5e-3,
         params=TaskParams(
-            bodies=_HOPPER_BODIES, joints=_HOPPER_JOINTS, ground_geom="floor", foot_geoms=("foot_geom",),
+            bodies=_HOPPER_BODIES,
+            joints=_HOPPER_JOINTS,
+            ground_geom="floor",
+            foot_geoms=("foot_geom",),
             sets=_paper_sets(_HOPPER_BODIES, _HOPPER_JOINTS),
         ),
     )
@@ -212,10 +244,15 @@ class Walker2d(_Locomotion):
     name = "walker2d"
     obs_size = 17
     spec = GymSpec(
-        xml="walker2d_v5.xml", frame_skip=4, reset_noise=5e-3,
+        xml="walker2d_v5.xml",
+        frame_skip=4,
+        reset_noise=5e-3,
         params=TaskParams(
-            bodies=_WALKER_BODIES, joints=_WALKER_JOINTS, ground_geom="floor",
-            foot_geoms=("foot_geom", "foot_left_geom"), sets=_paper_sets(_WALKER_BODIES, _WALKER_JOINTS),
+            bodies=_WALKER_BODIES,
+            joints=_WALKER_JOINTS,
+            ground_geom="floor",
+            foot_geoms=("foot_geom", "foot_left_geom"),
+            sets=_paper_sets(_WALKER_BODIES, _WALKER_JOINTS),
         ),
     )
 
@@ -236,10 +273,16 @@ class HalfCheetah(_Locomotion):
     healthy_reward = 0.0
     clip_qvel = False
     spec = GymSpec(
-        xml="half_cheetah.xml", frame_skip=5, reset_noise=0.1, qvel_noise_normal=True,
+        xml="half_cheetah.xml",
+        frame_skip=5,
+        reset_noise=0.1,
+        qvel_noise_normal=True,
         params=TaskParams(
-            bodies=_CHEETAH_BODIES, joints=_CHEETAH_JOINTS, ground_geom="floor",
-            foot_geoms=("bfoot", "ffoot"), geom_densities=("head",),
+            bodies=_CHEETAH_BODIES,
+            joints=_CHEETAH_JOINTS,
+            ground_geom="floor",
+            foot_geoms=("bfoot", "ffoot"),
+            geom_densities=("head",),
             sets=_paper_sets(_CHEETAH_BODIES, _CHEETAH_JOINTS, extra_densities=("head",), one_d=False),
         ),
     )
@@ -262,9 +305,12 @@ class InvertedPendulum(MjxTask):
     name = "inverted_pendulum"
     obs_size = 4
     spec = GymSpec(
-        xml="inverted_pendulum.xml", frame_skip=2, reset_noise=0.01,
-        params=TaskParams(bodies=("cart", "pole"), joints=("slider", "hinge"), pole_geom="cpole",
-                          sets={"1d": ("pole.length",)}),
+        xml="inverted_pendulum.xml",
+        frame_skip=2,
+        reset_noise=0.01,
+        params=TaskParams(
+            bodies=("cart", "pole"), joints=("slider", "hinge"), pole_geom="cpole", sets={"1d": ("pole.length",)}
+        ),
     )
 
     def observe(self, data):

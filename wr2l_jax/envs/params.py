@@ -74,8 +74,10 @@ class ParamSpec:
         for e in self.entries:
             if e.name == name:
                 return e
-        raise ValueError(f"unknown parameter {name!r} for task {self.task!r}{_did_you_mean(name, self.names)}; "
-                         f"allowed: {', '.join(self.names)}")
+        raise ValueError(
+            f"unknown parameter {name!r} for task {self.task!r}{_did_you_mean(name, self.names)}; "
+            f"allowed: {', '.join(self.names)}"
+        )
 
     def resolve(self, names: str | Sequence[str]) -> tuple[str, ...]:
         """Names of a named set, or an explicit list checked against the spec.
@@ -91,9 +93,11 @@ class ParamSpec:
                 return tuple(self.sets[names])
             if "." not in names and "," not in names:
                 choices = [*self.sets, "all"]
-                raise ValueError(f"unknown parameter set {names!r} for task {self.task!r}"
-                                 f"{_did_you_mean(names, choices)}; allowed: {', '.join(choices)}, or parameter "
-                                 f"names such as {self.names[0]!r}")
+                raise ValueError(
+                    f"unknown parameter set {names!r} for task {self.task!r}"
+                    f"{_did_you_mean(names, choices)}; allowed: {', '.join(choices)}, or parameter "
+                    f"names such as {self.names[0]!r}"
+                )
             names = names.split(",")  # one parameter name, or several joined by commas
         names = tuple(n.strip() for n in names)
         if not names:
@@ -138,8 +142,11 @@ def _check_no_conflicts(task: str, entries: Sequence[ParamEntry]) -> None:
     for e in entries:
         if e.quantity in ("density", "mass", "length"):
             by_element.setdefault(e.element, []).append(e)
-    clashes = {el: [e.name for e in es] for el, es in by_element.items()
-               if len(es) > 1 and any(e.quantity == "mass" for e in es)}
+    clashes = {
+        el: [e.name for e in es]
+        for el, es in by_element.items()
+        if len(es) > 1 and any(e.quantity == "mass" for e in es)
+    }
     if clashes:
         raise ValueError(f"parameters {clashes} of {task!r} set the same mass twice; choose one per body")
 

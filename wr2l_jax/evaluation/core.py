@@ -117,13 +117,26 @@ class Evaluator:
         """``[C, K]`` returns and lengths on the systems ``phis`` ``[C, d]``, all with ``key``."""
         models, axes = self.parameterization.batch(self.task.base_model, phis)
         policy = lambda obs, k: self.act(params, obs, k)  # noqa: E731
-        run = lambda model: play_episodes(self.task, model, policy, key, num_episodes=self.episodes,  # noqa: E731
-                                          max_steps=self.max_steps)
+        run = lambda model: play_episodes(
+            self.task,
+            model,
+            policy,
+            key,
+            num_episodes=self.episodes,  # noqa: E731
+            max_steps=self.max_steps,
+        )
         return jax.vmap(run, in_axes=(axes,))(models)
 
     def __call__(
-        self, params: Any, phis: Any, reference: Any, key: jax.Array, *, chunk_size: int | None = None,
-        progress: bool = False, desc: str | None = None,
+        self,
+        params: Any,
+        phis: Any,
+        reference: Any,
+        key: jax.Array,
+        *,
+        chunk_size: int | None = None,
+        progress: bool = False,
+        desc: str | None = None,
     ) -> EvalResult:
         """Returns on ``phis`` ``[S, d]`` and at ``reference`` ``[d]`` (φ0), in chunks of ``chunk_size`` systems."""
         phis = self.parameterization.validate(np.atleast_2d(phis))
@@ -142,20 +155,34 @@ class Evaluator:
             returns, lengths = [], []
             for start in tqdm(range(0, len(padded), size), disable=not progress, desc=desc, unit="chunk"):
                 # Placed before the call: the compiled chunk takes the layout of its input.
-                chunk = shard_batch(jnp.asarray(padded[start:start + size], dtype))
+                chunk = shard_batch(jnp.asarray(padded[start : start + size], dtype))
                 episodes = jax.device_get(self._chunk(params, chunk, key))
                 returns.append(episodes.returns)
                 lengths.append(episodes.lengths)
         stepped = sum(int(chunk.size * chunk.max()) for chunk in lengths)
         returns, lengths = np.concatenate(returns)[: len(rows)], np.concatenate(lengths)[: len(rows)]
-        return EvalResult(returns=returns[1:], nominal=returns[0], lengths=lengths[1:], nominal_lengths=lengths[0],
-                          stepped_world_steps=stepped)
+        return EvalResult(
+            returns=returns[1:],
+            nominal=returns[0],
+            lengths=lengths[1:],
+            nominal_lengths=lengths[0],
+            stepped_world_steps=stepped,
+        )
 
 
 def evaluate(
-    policy_fn: PolicyFn, task: Task, parameterization: Parameterization, phis: Any, key: jax.Array, *,
-    reference: Any = None, episodes: int = 20, max_steps: int = 1000, chunk_size: int | None = None,
-    progress: bool = False, mesh: Mesh | None = None,
+    policy_fn: PolicyFn,
+    task: Task,
+    parameterization: Parameterization,
+    phis: Any,
+    key: jax.Array,
+    *,
+    reference: Any = None,
+    episodes: int = 20,
+    max_steps: int = 1000,
+    chunk_size: int | None = None,
+    progress: bool = False,
+    mesh: Mesh | None = None,
 ) -> EvalResult:
     """Undiscounted returns of ``policy_fn(obs, key) -> action`` on the systems ``phis`` ``[S, d]``.
 

@@ -45,8 +45,14 @@ class Series(NamedTuple):
 
 def write_json(path: str, evaluations: Sequence[RunEvaluation], *, env: str, episodes: int, max_steps: int) -> None:
     first = evaluations[0].systems
-    data = {"env": env, "kind": first.kind, "named": list(first.named), "episodes": episodes,
-            "max_steps": max_steps, "runs": [e.to_json() for e in evaluations]}
+    data = {
+        "env": env,
+        "kind": first.kind,
+        "named": list(first.named),
+        "episodes": episodes,
+        "max_steps": max_steps,
+        "runs": [e.to_json() for e in evaluations],
+    }
     with open(path, "w") as f:
         json.dump(data, f, indent=2)
 
@@ -59,9 +65,17 @@ def write_csv(path: str, evaluations: Sequence[RunEvaluation]) -> None:
         for e in evaluations:
             for i in range(len(e.systems)):
                 params = e.systems.params(i)
-                writer.writerow([e.meta["label"], e.meta.get("algo", ""), e.meta.get("seed", ""),
-                                 *(params.get(n, "") for n in names), e.result.mean[i], e.result.std[i],
-                                 e.result.lengths[i].mean()])
+                writer.writerow(
+                    [
+                        e.meta["label"],
+                        e.meta.get("algo", ""),
+                        e.meta.get("seed", ""),
+                        *(params.get(n, "") for n in names),
+                        e.result.mean[i],
+                        e.result.std[i],
+                        e.result.lengths[i].mean(),
+                    ]
+                )
 
 
 def series_of(evaluations: Sequence[RunEvaluation]) -> list[Series]:
@@ -85,8 +99,9 @@ def _heatmaps(fig, axes, systems: TestSystems, series: Sequence[Series]) -> None
     lo = min(float(np.min(s.mean)) for s in series)
     hi = max(float(np.max(s.mean)) for s in series)
     for ax, s in zip(axes, series, strict=True):
-        image = ax.pcolormesh(b.values, a.values, s.mean.reshape(a.num, b.num), vmin=lo, vmax=hi, shading="nearest",
-                              cmap="viridis")
+        image = ax.pcolormesh(
+            b.values, a.values, s.mean.reshape(a.num, b.num), vmin=lo, vmax=hi, shading="nearest", cmap="viridis"
+        )
         ax.plot(systems.reference[1], systems.reference[0], "w+", ms=10)  # φ0
         ax.set(title=s.label, xlabel=b.name, ylabel=a.name)
     fig.colorbar(image, ax=list(axes), label="mean return")
@@ -105,8 +120,9 @@ def plot_systems(path: str, systems: TestSystems, series: Sequence[Series], titl
     """Draw the plot that fits ``systems`` (see the module doc) into ``path``; returns ``path``."""
     swept = len(systems.sweeps) if systems.kind == "sweep" else 0
     if swept == 2:
-        fig, axes = plt.subplots(1, len(series), figsize=(4.2 * len(series) + 1, 3.8), squeeze=False,
-                                 constrained_layout=True)
+        fig, axes = plt.subplots(
+            1, len(series), figsize=(4.2 * len(series) + 1, 3.8), squeeze=False, constrained_layout=True
+        )
         _heatmaps(fig, axes[0], systems, series)
     else:
         fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)

@@ -58,8 +58,11 @@ def algo_detail(config: TrainConfig, sep: str) -> str:
     """The setting that tells runs of one algorithm apart, e.g. ``ε=0.01`` (WR²L), ``±0.5`` (DR), ``α=0.1``
     (PR-/NR-MDP), ``F=5`` (RARL); ``sep`` joins it to the name; empty for the others."""
     r, learner = config.randomization, config.learner
-    detail = {"wr2l": f"ε={config.wr2l.epsilon:g}", "dr": f"±{r.half_width:g}",
-              "epopt": f"±{r.half_width:g} worst {r.fraction:g}"}.get(config.algo)
+    detail = {
+        "wr2l": f"ε={config.wr2l.epsilon:g}",
+        "dr": f"±{r.half_width:g}",
+        "epopt": f"±{r.half_width:g} worst {r.fraction:g}",
+    }.get(config.algo)
     if config.algo in ("pr-mdp", "nr-mdp"):
         detail = f"α={float(learner.hyper.alpha):g}"
     elif config.algo == "rarl":
@@ -94,22 +97,46 @@ class RunEvaluation(NamedTuple):
 
     def to_json(self) -> dict[str, Any]:
         mean, std, length = self.result.mean, self.result.std, self.result.lengths.mean(axis=1)
-        rows = [{"params": self.systems.params(i), "mean": float(mean[i]), "std": float(std[i]),
-                 "mean_length": float(length[i])} for i in range(len(self.systems))]
-        return {**self.meta, "systems": rows, "summary": summarize(self.result),
-                "stepped_world_steps": self.result.stepped_world_steps}
+        rows = [
+            {
+                "params": self.systems.params(i),
+                "mean": float(mean[i]),
+                "std": float(std[i]),
+                "mean_length": float(length[i]),
+            }
+            for i in range(len(self.systems))
+        ]
+        return {
+            **self.meta,
+            "systems": rows,
+            "summary": summarize(self.result),
+            "stepped_world_steps": self.result.stepped_world_steps,
+        }
 
 
 def run_meta(run: LoadedRun) -> dict[str, Any]:
     c = run.config
-    return {"run": os.path.abspath(run.path), "label": run.label, "algo": c.algo, "seed": c.seed,
-            "epsilon": c.wr2l.epsilon if c.algo == "wr2l" else None, "params": c.params if isinstance(c.params, str)
-            else list(c.params), "phi0": run.phi0}
+    return {
+        "run": os.path.abspath(run.path),
+        "label": run.label,
+        "algo": c.algo,
+        "seed": c.seed,
+        "epsilon": c.wr2l.epsilon if c.algo == "wr2l" else None,
+        "params": c.params if isinstance(c.params, str) else list(c.params),
+        "phi0": run.phi0,
+    }
 
 
 def evaluate_runs(
-    runs: Sequence[LoadedRun], build: Callable[[Any, dict[str, float]], TestSystems], key: jax.Array, *,
-    episodes: int, max_steps: int, chunk_size: int | None = None, progress: bool = False, mesh: Mesh | None = None,
+    runs: Sequence[LoadedRun],
+    build: Callable[[Any, dict[str, float]], TestSystems],
+    key: jax.Array,
+    *,
+    episodes: int,
+    max_steps: int,
+    chunk_size: int | None = None,
+    progress: bool = False,
+    mesh: Mesh | None = None,
 ) -> list[RunEvaluation]:
     """Each run on ``build(task, run.phi0)``, all with ``key``; runs of one env, solver profile and network shape
     (and so the same systems' parameterisation) share one compiled :class:`Evaluator`, whose chunks of systems
@@ -123,9 +150,11 @@ def evaluate_runs(
         systems = build(run.ppo.task, run.phi0)
         cache_key = (run.config.profile, type(run.ppo).__name__, run.ppo.config.static, systems.parameterization.names)
         if cache_key not in evaluators:
-            evaluators[cache_key] = Evaluator(run.ppo.task, systems.parameterization, deterministic_act(run.ppo),
-                                              episodes, max_steps, mesh)
-        result = evaluators[cache_key](run.state, systems.phis, systems.reference, key, chunk_size=chunk_size,
-                                       progress=progress, desc=run.label)
+            evaluators[cache_key] = Evaluator(
+                run.ppo.task, systems.parameterization, deterministic_act(run.ppo), episodes, max_steps, mesh
+            )
+        result = evaluators[cache_key](
+            run.state, systems.phis, systems.reference, key, chunk_size=chunk_size, progress=progress, desc=run.label
+        )
         out.append(RunEvaluation(run_meta(run), systems, result))
     return out

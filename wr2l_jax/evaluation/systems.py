@@ -102,8 +102,10 @@ def _check_sweep(sweep: Sweep) -> None:
     if isinstance(sweep.num, bool) or not isinstance(sweep.num, int | np.integer) or sweep.num < 1:
         raise ValueError(f"sweep of {sweep.name}: N = {sweep.num!r}; allowed: an integer >= 1")
     if sweep.num == 1 and sweep.low != sweep.high:
-        raise ValueError(f"sweep of {sweep.name}: N = 1 with LO = {sweep.low:g} != HI = {sweep.high:g}; "
-                         f"allowed: N >= 2, or LO == HI for a single value")
+        raise ValueError(
+            f"sweep of {sweep.name}: N = 1 with LO = {sweep.low:g} != HI = {sweep.high:g}; "
+            f"allowed: N >= 2, or LO == HI for a single value"
+        )
 
 
 def sweep_systems(task: Task, sweeps: Sequence[Sweep], phi0: Mapping[str, float] | None = None) -> TestSystems:
@@ -141,7 +143,11 @@ def grid_systems(task: Task, entries: Any, phi0: Mapping[str, float] | None = No
 
 
 def random_systems(
-    task: Task, num: int, set_name: str | Sequence[str], scale: float, seed: int = 0,
+    task: Task,
+    num: int,
+    set_name: str | Sequence[str],
+    scale: float,
+    seed: int = 0,
     phi0: Mapping[str, float] | None = None,
 ) -> TestSystems:
     """``num`` systems drawn independently per coordinate: ``φ_i = φ0_i · (1 + scale · u_i)``, ``u_i ~ U[-1, 1]``,

@@ -27,8 +27,10 @@ def numpy_policy(ppo: PPO, state: TrainState, meta: Mapping[str, Any] | None = N
     Learners built on PPO (``wr2l``, ``ppo``, ``dr``, ``epopt``, ``trpo``, ``rarl``'s protagonist) export; the
     deterministic actors of the DDPG family raise a ``ValueError`` (not supported yet)."""
     if not isinstance(ppo, PPO):
-        raise ValueError(f"exporting a {type(ppo).__name__} policy is not supported; allowed: runs of algorithms "
-                         f"trained with PPO's networks (wr2l, ppo, dr, epopt, trpo, rarl)")
+        raise ValueError(
+            f"exporting a {type(ppo).__name__} policy is not supported; allowed: runs of algorithms "
+            f"trained with PPO's networks (wr2l, ppo, dr, epopt, trpo, rarl)"
+        )
     state = jax.device_get(state)
     static, networks = ppo.config.static, ppo.networks
     stats = state.obs_stats if static.normalize_obs else None

@@ -132,11 +132,13 @@ class Rollout:
 
     def reset(self, model: Any, key: jax.Array) -> RolloutState:
         """Start an episode in every world, each with its own reset key."""
-        return shard_batch(RolloutState(
-            env=reset_worlds(self.task, model, jax.random.split(key, self.num_envs), self.model_axes),
-            episode_return=jnp.zeros((self.num_envs,), jnp.float32),
-            episode_length=jnp.zeros((self.num_envs,), jnp.int32),
-        ))
+        return shard_batch(
+            RolloutState(
+                env=reset_worlds(self.task, model, jax.random.split(key, self.num_envs), self.model_axes),
+                episode_return=jnp.zeros((self.num_envs,), jnp.float32),
+                episode_length=jnp.zeros((self.num_envs,), jnp.int32),
+            )
+        )
 
     def _step_world(self, model: Any, state: EnvState, action: jax.Array, fresh: EnvState):
         """One world: ``(stepped, carried)``, the step's outcome and the state to continue from (``fresh`` if done)."""
@@ -186,11 +188,13 @@ class Rollout:
                 length_sum=jnp.sum(done * episode_length),
             )
             # Pinned each step so the scan carry keeps its layout over the mesh (propagation alone may gather it).
-            carry = shard_batch(RolloutState(
-                env=env,
-                episode_return=episode_return * (1.0 - done),
-                episode_length=jnp.where(done > 0, 0, episode_length),
-            ))
+            carry = shard_batch(
+                RolloutState(
+                    env=env,
+                    episode_return=episode_return * (1.0 - done),
+                    episode_length=jnp.where(done > 0, 0, episode_length),
+                )
+            )
             return carry, (transition, ended)
 
         state, (transitions, ended) = jax.lax.scan(one_step, state, jax.random.split(key, self.num_steps))

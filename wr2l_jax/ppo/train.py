@@ -154,8 +154,14 @@ class PPO:
         """``[num_episodes]`` undiscounted returns of whole episodes (at most ``task.max_steps`` steps) of the
         current policy under one ``model``; :func:`wr2l_jax.episodes.episode_returns`. Many models at once:
         :mod:`wr2l_jax.evaluation`."""
-        return episode_returns(self.task, model, self.act_fn(state, deterministic), key, num_episodes=num_episodes,
-                               max_steps=self.task.max_steps)
+        return episode_returns(
+            self.task,
+            model,
+            self.act_fn(state, deterministic),
+            key,
+            num_episodes=num_episodes,
+            max_steps=self.task.max_steps,
+        )
 
 
 def make_ppo(config: PPOConfig, task: Task, model_axes: Any = None) -> PPO:

@@ -86,10 +86,12 @@ class Algorithm:
 
 def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
     adversary = trainer.phase_one(state, key)
-    metrics = {"adversary_grad_norm": adversary.grad_norm, "adversary_step": adversary.step_size,
-               "adversary_env_steps": adversary.iteration * trainer.adversary_steps_per_iteration}
-    return Worlds(model=trainer.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective,
-                  metrics=metrics)
+    metrics = {
+        "adversary_grad_norm": adversary.grad_norm,
+        "adversary_step": adversary.step_size,
+        "adversary_env_steps": adversary.iteration * trainer.adversary_steps_per_iteration,
+    }
+    return Worlds(model=trainer.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective, metrics=metrics)
 
 
 def _nominal(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
@@ -106,11 +108,17 @@ def _epopt(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
     candidates = trainer.ppo.task.draw_many(k_draw, r.candidates)
     scores = jax.vmap(trainer.objective(state.ppo), in_axes=(0, None))(candidates, k_score)
     worst = worst_fraction(scores, r.fraction)
-    metrics = {"epopt_cvar": jnp.mean(scores[worst]),
-               # The scoring episodes are simulation beside PPO's, counted where the adversary's are.
-               "adversary_env_steps": jnp.asarray(r.candidates * trainer.eval_env_steps, jnp.int32)}
-    return Worlds(model=Systems(base=trainer.task.base_model, pool=candidates[worst]), x=state.x,
-                  worst_return=jnp.min(scores), metrics=metrics)
+    metrics = {
+        "epopt_cvar": jnp.mean(scores[worst]),
+        # The scoring episodes are simulation beside PPO's, counted where the adversary's are.
+        "adversary_env_steps": jnp.asarray(r.candidates * trainer.eval_env_steps, jnp.int32),
+    }
+    return Worlds(
+        model=Systems(base=trainer.task.base_model, pool=candidates[worst]),
+        x=state.x,
+        worst_return=jnp.min(scores),
+        metrics=metrics,
+    )
 
 
 ALGORITHMS: dict[str, Algorithm] = {}
@@ -123,23 +131,60 @@ def register(algorithm: Algorithm) -> Algorithm:
 
 
 for _entry in (
-    Algorithm("wr2l", _wr2l, uses_ball=True,
-              description="Phase I moves phi to the worst case inside the Wasserstein ball, PPO trains there"),
+    Algorithm(
+        "wr2l",
+        _wr2l,
+        uses_ball=True,
+        description="Phase I moves phi to the worst case inside the Wasserstein ball, PPO trains there",
+    ),
     Algorithm("ppo", _nominal, description="PPO at phi0 (no adversary)"),
-    Algorithm("dr", _domain_randomization, per_episode_systems=True,
-              description="domain randomisation: every episode under its own random phi"),
-    Algorithm("epopt", _epopt, per_episode_systems=True,
-              description="EPOpt: episodes under the worst-scoring fraction of random systems"),
-    Algorithm("trpo", _nominal, learner=make_trpo, learner_config=TRPOConfig,
-              description="TRPO at phi0 (natural gradient by conjugate gradients, KL-constrained line search)"),
-    Algorithm("rarl", _nominal, learner=make_rarl, learner_config=RARLConfig,
-              description="RARL at phi0: a PPO adversary pushes named bodies with bounded forces, zero-sum"),
-    Algorithm("ddpg", _nominal, learner=make_ddpg, learner_config=DDPGConfig,
-              description="DDPG at phi0 (replay buffer on the device, target networks)"),
-    Algorithm("pr-mdp", _nominal, learner=make_action_robust, learner_config=ActionRobustConfig,
-              description="PR-MDP (AR-DDPG): with probability alpha an adversary's action replaces the agent's"),
-    Algorithm("nr-mdp", _nominal, learner=make_action_robust, learner_config=ActionRobustConfig,
-              description="NR-MDP (AR-DDPG): the executed action is (1 - alpha) a + alpha a_adversary"),
+    Algorithm(
+        "dr",
+        _domain_randomization,
+        per_episode_systems=True,
+        description="domain randomisation: every episode under its own random phi",
+    ),
+    Algorithm(
+        "epopt",
+        _epopt,
+        per_episode_systems=True,
+        description="EPOpt: episodes under the worst-scoring fraction of random systems",
+    ),
+    Algorithm(
+        "trpo",
+        _nominal,
+        learner=make_trpo,
+        learner_config=TRPOConfig,
+        description="TRPO at phi0 (natural gradient by conjugate gradients, KL-constrained line search)",
+    ),
+    Algorithm(
+        "rarl",
+        _nominal,
+        learner=make_rarl,
+        learner_config=RARLConfig,
+        description="RARL at phi0: a PPO adversary pushes named bodies with bounded forces, zero-sum",
+    ),
+    Algorithm(
+        "ddpg",
+        _nominal,
+        learner=make_ddpg,
+        learner_config=DDPGConfig,
+        description="DDPG at phi0 (replay buffer on the device, target networks)",
+    ),
+    Algorithm(
+        "pr-mdp",
+        _nominal,
+        learner=make_action_robust,
+        learner_config=ActionRobustConfig,
+        description="PR-MDP (AR-DDPG): with probability alpha an adversary's action replaces the agent's",
+    ),
+    Algorithm(
+        "nr-mdp",
+        _nominal,
+        learner=make_action_robust,
+        learner_config=ActionRobustConfig,
+        description="NR-MDP (AR-DDPG): the executed action is (1 - alpha) a + alpha a_adversary",
+    ),
 ):
     register(_entry)
 

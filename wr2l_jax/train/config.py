@@ -43,7 +43,6 @@ def _check(value, name, ok, allowed):
         raise ValueError(f"{name} = {value!r}; allowed: {allowed}")
 
 
-
 @dataclasses.dataclass(frozen=True)
 class WR2LConfig:
     """Phase I settings (the adversary) and the estimates it rests on.
@@ -93,16 +92,26 @@ class WR2LConfig:
 
     def __post_init__(self):
         _check(self.epsilon, "epsilon", lambda v: math.isfinite(v) and v >= 0, "a finite float >= 0")
-        for name, allowed in (("hessian", HESSIANS), ("state_scale", STATE_SCALES),
-                              ("perturbation", PERTURBATIONS)):
+        for name, allowed in (("hessian", HESSIANS), ("state_scale", STATE_SCALES), ("perturbation", PERTURBATIONS)):
             _check(getattr(self, name), name, lambda v, allowed=allowed: v in allowed, ", ".join(allowed))
         for name in ("sigma", "hessian_sigma"):
             _check(getattr(self, name), name, lambda v: math.isfinite(v) and v > 0, "a finite float > 0")
         for name in ("grad_samples", "hessian_samples"):
-            _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 2 and v % 2 == 0,
-                   "an even integer >= 2 (antithetic pairs)")
-        for name in ("adversary_iterations", "step_sizes", "episodes", "episode_steps", "bucket_envs",
-                     "bucket_steps", "hessian_batch"):
+            _check(
+                getattr(self, name),
+                name,
+                lambda v: isinstance(v, int) and v >= 2 and v % 2 == 0,
+                "an even integer >= 2 (antithetic pairs)",
+            )
+        for name in (
+            "adversary_iterations",
+            "step_sizes",
+            "episodes",
+            "episode_steps",
+            "bucket_envs",
+            "bucket_steps",
+            "hessian_batch",
+        ):
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
 
 
@@ -127,8 +136,12 @@ class RandomizationConfig:
 
     def __post_init__(self):
         _check(self.distribution, "distribution", lambda v: v in DISTRIBUTIONS, ", ".join(DISTRIBUTIONS))
-        _check(self.half_width, "half_width", lambda v: isinstance(v, int | float) and math.isfinite(v) and v > 0,
-               "a finite float > 0")
+        _check(
+            self.half_width,
+            "half_width",
+            lambda v: isinstance(v, int | float) and math.isfinite(v) and v > 0,
+            "a finite float > 0",
+        )
         _check(self.fraction, "fraction", lambda v: isinstance(v, int | float) and 0 < v <= 1, "a float in (0, 1]")
         _check(self.candidates, "candidates", lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
 
@@ -178,16 +191,22 @@ class TrainConfig:
         algorithm = algorithms.get(self.algo)  # raises for an unknown name, listing the table
         wanted = algorithm.learner_config
         if wanted is not None and not isinstance(self.learner, wanted):
-            raise ValueError(f"algo = {self.algo!r} trains with a {wanted.__name__} in TrainConfig.learner, got "
-                             f"{type(self.learner).__name__}; allowed: preset(env, algo={self.algo!r}) fills it")
+            raise ValueError(
+                f"algo = {self.algo!r} trains with a {wanted.__name__} in TrainConfig.learner, got "
+                f"{type(self.learner).__name__}; allowed: preset(env, algo={self.algo!r}) fills it"
+            )
         if wanted is None and self.learner is not None:
-            raise ValueError(f"learner = {type(self.learner).__name__} is set, but algo = {self.algo!r} trains "
-                             f"with PPO (TrainConfig.ppo); allowed: learner=None")
+            raise ValueError(
+                f"learner = {type(self.learner).__name__} is set, but algo = {self.algo!r} trains "
+                f"with PPO (TrainConfig.ppo); allowed: learner=None"
+            )
         for name in ("outer_iterations", "ppo_iterations", "chunk"):
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
         if self.outer_iterations % self.chunk:
-            raise ValueError(f"outer_iterations = {self.outer_iterations} is not divisible by chunk = {self.chunk}; "
-                             f"allowed: a chunk that divides it")
+            raise ValueError(
+                f"outer_iterations = {self.outer_iterations} is not divisible by chunk = {self.chunk}; "
+                f"allowed: a chunk that divides it"
+            )
         _check(self.seed, "seed", lambda v: isinstance(v, int) and v >= 0, "an integer >= 0")
         parameterization = self.parameterization()  # raises on unknown names and sets
         parameterization.vector(dict(self.phi0))  # raises on unknown names and out-of-bounds values
@@ -219,10 +238,14 @@ class TrainConfig:
         ppo, wr2l, params = data.pop("ppo"), data.pop("wr2l"), data.pop("params")
         randomization = RandomizationConfig(**data.pop("randomization", {}))
         learner = data.pop("learner", None)
-        return cls(**data, params=params if isinstance(params, str) else tuple(params), randomization=randomization,
-                   ppo=_learner_from_json(PPOConfig, ppo), wr2l=WR2LConfig(**wr2l),
-                   learner=None if learner is None else _learner_from_json(LEARNER_CONFIGS[learner.pop("type")],
-                                                                           learner))
+        return cls(
+            **data,
+            params=params if isinstance(params, str) else tuple(params),
+            randomization=randomization,
+            ppo=_learner_from_json(PPOConfig, ppo),
+            wr2l=WR2LConfig(**wr2l),
+            learner=None if learner is None else _learner_from_json(LEARNER_CONFIGS[learner.pop("type")], learner),
+        )
 
     def override(self, changes: Mapping[str, Any]) -> TrainConfig:
         """This config with ``{dotted.path: value}`` changes (``{"wr2l.epsilon": 0.05,
@@ -236,9 +259,13 @@ class TrainConfig:
 
 # The learner configurations a run directory can hold: (config, static, hyper) classes by the config's name.
 LEARNER_CONFIGS = {c.__name__: c for c in (PPOConfig, DDPGConfig, ActionRobustConfig, TRPOConfig, RARLConfig)}
-_PARTS = {PPOConfig: (PPOStatic, PPOHyper), DDPGConfig: (DDPGStatic, DDPGHyper),
-          ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper), TRPOConfig: (TRPOStatic, TRPOHyper),
-          RARLConfig: (PPOStatic, PPOHyper)}
+_PARTS = {
+    PPOConfig: (PPOStatic, PPOHyper),
+    DDPGConfig: (DDPGStatic, DDPGHyper),
+    ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper),
+    TRPOConfig: (TRPOStatic, TRPOHyper),
+    RARLConfig: (PPOStatic, PPOHyper),
+}
 
 
 def _tuples(values: Mapping[str, Any]) -> dict[str, Any]:
@@ -294,20 +321,45 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
         ppo = default_config(env, "gpu")
         ppo_iterations = 10
         outer = max(1, ppo.static.num_iterations // ppo_iterations)
-        base = TrainConfig(env=env, params=params, phi0=_PAPER_PHI0.get(env, {}), outer_iterations=outer,
-                           ppo_iterations=ppo_iterations, chunk=1, ppo=ppo,
-                           wr2l=WR2LConfig(epsilon=_PAPER_EPSILON.get(env, 0.01)))
+        base = TrainConfig(
+            env=env,
+            params=params,
+            phi0=_PAPER_PHI0.get(env, {}),
+            outer_iterations=outer,
+            ppo_iterations=ppo_iterations,
+            chunk=1,
+            ppo=ppo,
+            wr2l=WR2LConfig(epsilon=_PAPER_EPSILON.get(env, 0.01)),
+        )
     else:
-        ppo = PPOConfig(PPOStatic(num_envs=8, num_steps=32, num_minibatches=4, update_epochs=2, num_iterations=1),
-                        default_config(env, "paper").hyper)
-        base = TrainConfig(env=env, params=params, phi0=_PAPER_PHI0.get(env, {}), outer_iterations=4,
-                           ppo_iterations=2, chunk=2, ppo=ppo,
-                           wr2l=WR2LConfig(epsilon=0.01, grad_samples=4, adversary_iterations=1, step_sizes=2,
-                                           episodes=2, episode_steps=50, hessian_samples=64, bucket_envs=4,
-                                           bucket_steps=4))
+        ppo = PPOConfig(
+            PPOStatic(num_envs=8, num_steps=32, num_minibatches=4, update_epochs=2, num_iterations=1),
+            default_config(env, "paper").hyper,
+        )
+        base = TrainConfig(
+            env=env,
+            params=params,
+            phi0=_PAPER_PHI0.get(env, {}),
+            outer_iterations=4,
+            ppo_iterations=2,
+            chunk=2,
+            ppo=ppo,
+            wr2l=WR2LConfig(
+                epsilon=0.01,
+                grad_samples=4,
+                adversary_iterations=1,
+                step_sizes=2,
+                episodes=2,
+                episode_steps=50,
+                hessian_samples=64,
+                bucket_envs=4,
+                bucket_steps=4,
+            ),
+        )
     algo = overrides.get("algo", base.algo)
     if "learner" not in overrides and algorithms.get(algo).learner_config is not None:
-        staged = dataclasses.replace(base, **{k: v for k, v in overrides.items() if k not in ("algo",
-                                                                                             "ppo_iterations")})
+        staged = dataclasses.replace(
+            base, **{k: v for k, v in overrides.items() if k not in ("algo", "ppo_iterations")}
+        )
         overrides = {**_with_learner(staged, algo), **overrides}
     return dataclasses.replace(base, **overrides)

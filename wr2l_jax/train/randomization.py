@@ -32,8 +32,9 @@ from wr2l_jax.envs.params import Parameterization
 DISTRIBUTIONS = ("uniform", "truncated_normal")
 
 
-def sample_systems(key: jax.Array, num: int, coords: Coords, half_width: float,
-                   distribution: str = "uniform") -> jax.Array:
+def sample_systems(
+    key: jax.Array, num: int, coords: Coords, half_width: float, distribution: str = "uniform"
+) -> jax.Array:
     """``[num, d]`` normalised systems from the source distribution of ``half_width``, clipped into the physical
     bounds."""
     if distribution not in DISTRIBUTIONS:
@@ -87,12 +88,27 @@ class RandomizedTask(Task):
     terminations are the wrapped task's.
     """
 
-    def __init__(self, task: Task, parameterization: Parameterization, coords: Coords, half_width: float,
-                 distribution: str = "uniform"):
+    def __init__(
+        self,
+        task: Task,
+        parameterization: Parameterization,
+        coords: Coords,
+        half_width: float,
+        distribution: str = "uniform",
+    ):
         self.task, self.parameterization, self.coords = task, parameterization, coords
         self.half_width, self.distribution = half_width, distribution
-        for name in ("name", "obs_size", "action_size", "max_steps", "param_spec", "action_low", "action_high",
-                     "discrete_actions", "num_actions"):
+        for name in (
+            "name",
+            "obs_size",
+            "action_size",
+            "max_steps",
+            "param_spec",
+            "action_low",
+            "action_high",
+            "discrete_actions",
+            "num_actions",
+        ):
             setattr(self, name, getattr(task, name))
 
     @property

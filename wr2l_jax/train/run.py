@@ -82,8 +82,10 @@ def _restore_leaves(template: Any, saved: dict[str, Any]) -> Any:
     """``template`` with its non-empty leaves taken from ``saved`` (same configuration, so the same positions);
     empty leaves are made from the template's shape and dtype."""
     leaves, treedef = jax.tree.flatten(template)
-    leaves = [saved.get(f"leaf_{i:05d}", None) if math.prod(np.shape(leaf)) else jnp.zeros(np.shape(leaf), leaf.dtype)
-              for i, leaf in enumerate(leaves)]
+    leaves = [
+        saved.get(f"leaf_{i:05d}", None) if math.prod(np.shape(leaf)) else jnp.zeros(np.shape(leaf), leaf.dtype)
+        for i, leaf in enumerate(leaves)
+    ]
     return jax.tree.unflatten(treedef, leaves)
 
 
@@ -172,8 +174,10 @@ def _open_runs(configs: list[TrainConfig], out_dirs: list[str], resume: bool) ->
                 f.write(config.dumps())
         loaded.append(config)
     if any(_shape_config(c) != _shape_config(loaded[0]) for c in loaded):
-        raise ValueError("runs trained together must differ only in seed and wr2l.epsilon; allowed: one "
-                         "configuration apart from those (train the others separately)")
+        raise ValueError(
+            "runs trained together must differ only in seed and wr2l.epsilon; allowed: one "
+            "configuration apart from those (train the others separately)"
+        )
     return runs, loaded
 
 
@@ -203,21 +207,30 @@ def _warn_outside_ball(rows: list[dict], run: RunDir, warned: set, progress: boo
         eps, measured = row["epsilon"], row["wasserstein_measured"]
         if eps > 0 and measured > 2 * eps and run.path not in warned:
             warned.add(run.path)
-            message = (f"{os.path.basename(run.path)}, outer iteration {row['outer']}: the measured W at the worst "
-                       f"case is {measured:.3g} = {measured / eps:.1f}× ε = {eps:g}; the second-order model "
-                       f"½xᵀH0x that bounds Phase I underestimates W there (a smaller ε keeps them closer)")
+            message = (
+                f"{os.path.basename(run.path)}, outer iteration {row['outer']}: the measured W at the worst "
+                f"case is {measured:.3g} = {measured / eps:.1f}× ε = {eps:g}; the second-order model "
+                f"½xᵀH0x that bounds Phase I underestimates W there (a smaller ε keeps them closer)"
+            )
             _say(True, f"warning: {message}") if progress else warnings.warn(message, stacklevel=2)
 
 
-def train_run(config: TrainConfig, out_dir: str, *, resume: bool = False, progress: bool = True,
-              mesh: Mesh | None = None) -> dict:
+def train_run(
+    config: TrainConfig, out_dir: str, *, resume: bool = False, progress: bool = True, mesh: Mesh | None = None
+) -> dict:
     """Train ``config`` into ``out_dir`` (or continue it with ``resume``), its batches split over ``mesh``
     (:func:`wr2l_jax.sharding.make_mesh`; a resumed run may use another); returns the summary."""
     return train_runs([config], [out_dir], resume=resume, progress=progress, mesh=mesh)[0]
 
 
-def train_runs(configs: list[TrainConfig], out_dirs: list[str], *, resume: bool = False, progress: bool = True,
-               mesh: Mesh | None = None) -> list[dict]:
+def train_runs(
+    configs: list[TrainConfig],
+    out_dirs: list[str],
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    mesh: Mesh | None = None,
+) -> list[dict]:
     """Train runs that differ only in seed and ε as ONE vmapped program (one compile; on a GPU, one batch of
     work), each into its own run directory, exactly as :func:`train_run` would train it alone (same files, same
     numbers up to float reassociation); returns their summaries. ``resume`` continues runs whose last
@@ -225,28 +238,34 @@ def train_runs(configs: list[TrainConfig], out_dirs: list[str], *, resume: bool 
     runs, configs = _open_runs(list(configs), list(out_dirs), resume)
     n, config = len(runs), configs[0]
     if n > 1 and mesh is not None and mesh.size > 1:
-        raise ValueError(f"{n} runs trained together on a mesh of {mesh.size} devices; allowed: one run per "
-                         f"program when splitting over devices, or one device for runs trained together")
+        raise ValueError(
+            f"{n} runs trained together on a mesh of {mesh.size} devices; allowed: one run per "
+            f"program when splitting over devices, or one device for runs trained together"
+        )
     trainer = make_train(config, mesh)
     vectorize = (lambda f: f) if n == 1 else jax.vmap
     keys = _stack([jax.random.PRNGKey(c.seed) for c in configs])
     epsilons = _stack([jnp.asarray(c.wr2l.epsilon, jnp.float32) for c in configs])
     t_start = time.perf_counter()
-    _say(progress, f"{config.algo} {config.env}: {n} run(s); collecting the bucket"
-                   f"{' and estimating H0 (' + config.wr2l.hessian + ')' if trainer.algorithm.uses_ball else ''}, "
-                   f"resetting {config.ppo.static.num_envs} worlds")
+    _say(
+        progress,
+        f"{config.algo} {config.env}: {n} run(s); collecting the bucket"
+        f"{' and estimating H0 (' + config.wr2l.hessian + ')' if trainer.algorithm.uses_ball else ''}, "
+        f"resetting {config.ppo.static.num_envs} worlds",
+    )
     state = jax.block_until_ready(jax.jit(vectorize(trainer.init))(keys, epsilons))
     _say(progress, f"initialised in {time.perf_counter() - t_start:.1f} s")
     rows: list[list[dict]] = [[] for _ in runs]
     steps = {run.checkpoints.latest_step() for run in runs}
     if resume and steps != {None}:
         if len(steps) > 1:
-            raise ValueError(f"--resume: the runs' last checkpoints are at different outer iterations {sorted(steps)};"
-                             " allowed: runs resumed together from the same one (resume the others separately)")
+            raise ValueError(
+                f"--resume: the runs' last checkpoints are at different outer iterations {sorted(steps)};"
+                " allowed: runs resumed together from the same one (resume the others separately)"
+            )
         (step,) = steps
         template = _unstack(state, n)
-        state = _stack([trainer.place(restore_checkpoint(run.path, t)) for run, t in zip(runs, template,
-                                                                                         strict=True)])
+        state = _stack([trainer.place(restore_checkpoint(run.path, t)) for run, t in zip(runs, template, strict=True)])
         rows = [run.keep_metrics_until(int(step)) for run in runs]
     elif not resume:
         for run in runs:
@@ -261,8 +280,13 @@ def train_runs(configs: list[TrainConfig], out_dirs: list[str], *, resume: bool 
     names = trainer.parameterization.names
     total = config.outer_iterations
     outer = lambda s: int(np.asarray(s.outer).reshape(-1)[0])  # noqa: E731
-    bar = tqdm(total=total, initial=outer(state), disable=not progress, unit="outer",
-               desc=f"{config.algo} {config.env}" + (f" ×{n}" if n > 1 else ""))
+    bar = tqdm(
+        total=total,
+        initial=outer(state),
+        disable=not progress,
+        unit="outer",
+        desc=f"{config.algo} {config.env}" + (f" ×{n}" if n > 1 else ""),
+    )
     wall_train, warned = 0.0, set()
     try:
         while outer(state) < total:
@@ -290,9 +314,14 @@ def train_runs(configs: list[TrainConfig], out_dirs: list[str], *, resume: bool 
                 _warn_outside_ball(chunk_rows, run, warned, progress)
                 rows[i] += chunk_rows
             last = per_run[0][-1]
-            bar.set_postfix(R0=f"{last['return_nominal']:.1f}", Rworst=f"{last['return_worst']:.1f}",
-                            W=f"{last['wasserstein_measured']:.3g}", dphi=f"{last['phi_distance']:.3g}",
-                            H=f"{last['entropy']:.2f}", sps=f"{last['env_steps_per_s']:.3g}")
+            bar.set_postfix(
+                R0=f"{last['return_nominal']:.1f}",
+                Rworst=f"{last['return_worst']:.1f}",
+                W=f"{last['wasserstein_measured']:.3g}",
+                dphi=f"{last['phi_distance']:.3g}",
+                H=f"{last['entropy']:.2f}",
+                sps=f"{last['env_steps_per_s']:.3g}",
+            )
             bar.update(len(per_run[0]))
     finally:
         bar.close()
@@ -314,9 +343,13 @@ def _ball_summary(trainer: Trainer, state: TrainerState) -> dict | None:
     if not trainer.algorithm.uses_ball:
         return None
     reach = ball_reach(jax.device_get(state.ball), trainer.coords, float(state.epsilon))
-    return {name: {"alone": [reach.alone_low[i], reach.alone_high[i]],
-                   "anywhere": [reach.anywhere_low[i], reach.anywhere_high[i]]}
-            for i, name in enumerate(trainer.parameterization.names)}
+    return {
+        name: {
+            "alone": [reach.alone_low[i], reach.alone_high[i]],
+            "anywhere": [reach.anywhere_low[i], reach.anywhere_high[i]],
+        }
+        for i, name in enumerate(trainer.parameterization.names)
+    }
 
 
 def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, wall_train, compile_s, wall) -> dict:
@@ -325,7 +358,8 @@ def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, w
     return {
         "ball_reach": _ball_summary(trainer, state),
         "h0_eigenvalues": np.linalg.eigvalsh(np.asarray(state.ball.hessian)).tolist()
-        if trainer.algorithm.uses_ball else None,
+        if trainer.algorithm.uses_ball
+        else None,
         "env": config.env,
         "algo": config.algo,
         "epsilon": float(state.epsilon),
@@ -333,8 +367,7 @@ def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, w
         "return_nominal": last.get("return_nominal"),
         "return_worst": last.get("return_worst"),
         "worst_case_phi": dict(zip(trainer.parameterization.names, phi, strict=True)),
-        "phi0": dict(zip(trainer.parameterization.names, np.asarray(trainer.coords.reference).tolist(),
-                         strict=True)),
+        "phi0": dict(zip(trainer.parameterization.names, np.asarray(trainer.coords.reference).tolist(), strict=True)),
         "wasserstein_model": last.get("wasserstein_model"),
         "wasserstein_measured": last.get("wasserstein_measured"),
         "env_steps": int(state.ppo.env_steps),

@@ -112,8 +112,14 @@ class Trainer:
     def collect_bucket(self, key: jax.Array) -> Bucket:
         """The (s, a) bucket at φ0 (uniform random actions), scaled as ``WR2LConfig.state_scale`` says."""
         cfg = self.config.wr2l
-        return collect_bucket(self.task, self.nominal_model, key, num_envs=cfg.bucket_envs,
-                              num_steps=cfg.bucket_steps, state_scale=cfg.state_scale)
+        return collect_bucket(
+            self.task,
+            self.nominal_model,
+            key,
+            num_envs=cfg.bucket_envs,
+            num_steps=cfg.bucket_steps,
+            state_scale=cfg.state_scale,
+        )
 
     def wasserstein(self, bucket: Bucket):
         """``W(x) -> []``: the measured W on ``bucket`` (one bucket simulation per call)."""
@@ -124,8 +130,14 @@ class Trainer:
         cfg = self.config.wr2l
         if cfg.hessian == "gauss_newton":
             return gauss_newton_hessian(self.task, self.parameterization, self.coords, bucket)
-        return smoothed_hessian(self.wasserstein(bucket), jnp.zeros(self.parameterization.size), key,
-                                sigma=cfg.hessian_sigma, num_samples=cfg.hessian_samples, batch_size=cfg.hessian_batch)
+        return smoothed_hessian(
+            self.wasserstein(bucket),
+            jnp.zeros(self.parameterization.size),
+            key,
+            sigma=cfg.hessian_sigma,
+            num_samples=cfg.hessian_samples,
+            batch_size=cfg.hessian_batch,
+        )
 
     def estimate_ball(self, bucket: Bucket, key: jax.Array) -> tuple[WassersteinBall, PositiveDefinite]:
         """The ball around φ0 from H0 made positive definite, and that positive-definite H0."""
@@ -141,8 +153,9 @@ class Trainer:
             rest = replicate(state.replace(ppo=state.ppo.replace(rollout=None)))
         return rest.replace(ppo=rest.ppo.replace(rollout=rollout))
 
-    def init(self, key: jax.Array, epsilon: jax.Array | float | None = None,
-             hyper: PPOHyper | None = None) -> TrainerState:
+    def init(
+        self, key: jax.Array, epsilon: jax.Array | float | None = None, hyper: PPOHyper | None = None
+    ) -> TrainerState:
         """A fresh run: bucket, ball (H0 for algorithms that use it), PPO state (``hyper`` overrides the config's
         traced PPO hyper-parameters), ``epsilon`` overriding ``config.wr2l.epsilon``."""
         with use_mesh(self.mesh):
@@ -157,8 +170,13 @@ class Trainer:
             ball, h0 = self.estimate_ball(bucket, k_hessian)
             return ball, bucket, h0.num_floored.astype(jnp.int32)
         d = self.parameterization.size
-        ball = WassersteinBall(center=jnp.zeros(d), hessian=jnp.eye(d), hessian_inv=jnp.eye(d),
-                               low=self.coords.x_low, high=self.coords.x_high)
+        ball = WassersteinBall(
+            center=jnp.zeros(d),
+            hessian=jnp.eye(d),
+            hessian_inv=jnp.eye(d),
+            low=self.coords.x_low,
+            high=self.coords.x_high,
+        )
         return ball, bucket, jnp.zeros((), jnp.int32)
 
     @staticmethod
@@ -172,31 +190,59 @@ class Trainer:
         d = self.parameterization.size
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
         initial = self.ppo.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
-        return TrainerState(ppo=self.ppo.init(k_ppo, initial, hyper), x=jnp.zeros(d), ball=ball, bucket=bucket,
-                            h0_floored=floored, epsilon=jnp.asarray(eps, jnp.float32),
-                            outer=jnp.zeros((), jnp.int32), key=k_run)
+        return TrainerState(
+            ppo=self.ppo.init(k_ppo, initial, hyper),
+            x=jnp.zeros(d),
+            ball=ball,
+            bucket=bucket,
+            h0_floored=floored,
+            epsilon=jnp.asarray(eps, jnp.float32),
+            outer=jnp.zeros((), jnp.int32),
+            key=k_run,
+        )
 
     def objective(self, ppo_state: TrainState):
         """``J(x, key) -> []``: the current (stochastic) policy's mean return at normalised ``x``."""
         cfg = self.config.wr2l
         # Fixed-length episodes: the env steps a Phase I iteration simulates are then known exactly
         # (adversary_steps_per_iteration), which the throughput numbers count.
-        return return_objective(self.task, self.parameterization, self.coords, self.ppo.act_fn(ppo_state, False),
-                                num_episodes=cfg.episodes, max_steps=cfg.episode_steps, stop_early=False)
+        return return_objective(
+            self.task,
+            self.parameterization,
+            self.coords,
+            self.ppo.act_fn(ppo_state, False),
+            num_episodes=cfg.episodes,
+            max_steps=cfg.episode_steps,
+            stop_early=False,
+        )
 
     def nominal_return(self, ppo_state: TrainState, key: jax.Array) -> jax.Array:
         """``[]`` the deterministic policy's mean return at φ0 over ``episodes`` fixed-length episodes (the
         ``return_nominal`` metric; ``eval_env_steps`` steps)."""
         cfg = self.config.wr2l
-        return jnp.mean(episode_returns(self.task, self.nominal_model, self.ppo.act_fn(ppo_state, True), key,
-                                        num_episodes=cfg.episodes, max_steps=cfg.episode_steps, stop_early=False))
+        return jnp.mean(
+            episode_returns(
+                self.task,
+                self.nominal_model,
+                self.ppo.act_fn(ppo_state, True),
+                key,
+                num_episodes=cfg.episodes,
+                max_steps=cfg.episode_steps,
+                stop_early=False,
+            )
+        )
 
     def phase_one(self, state: TrainerState, key: jax.Array) -> AdversaryState:
         """Phase I from the last worst case, with the policy of ``state`` fixed."""
         cfg = self.config.wr2l
-        adversary = AdversaryConfig(epsilon=state.epsilon, sigma=cfg.sigma, num_samples=cfg.grad_samples,
-                                    max_iterations=cfg.adversary_iterations, num_step_sizes=cfg.step_sizes,
-                                    perturbation=cfg.perturbation)
+        adversary = AdversaryConfig(
+            epsilon=state.epsilon,
+            sigma=cfg.sigma,
+            num_samples=cfg.grad_samples,
+            max_iterations=cfg.adversary_iterations,
+            num_step_sizes=cfg.step_sizes,
+            perturbation=cfg.perturbation,
+        )
         return phase_one(self.objective(state.ppo), state.ball, state.x, key, adversary)
 
     def outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
@@ -235,15 +281,17 @@ class Trainer:
         """``config.chunk`` outer iterations as a ``lax.scan``; metrics stacked to ``[chunk]``."""
         return jax.lax.scan(lambda s, _: self.outer_iteration(s), state, None, length=self.config.chunk)
 
-    def train(self, key: jax.Array, epsilon: jax.Array | float | None = None,
-              hyper: PPOHyper | None = None) -> tuple[TrainerState, dict]:
+    def train(
+        self, key: jax.Array, epsilon: jax.Array | float | None = None, hyper: PPOHyper | None = None
+    ) -> tuple[TrainerState, dict]:
         """The whole run fused: ``init`` then ``config.outer_iterations`` outer iterations; metrics ``[outer]``.
         ``vmap`` over ``key`` (seeds), ``epsilon`` or ``hyper`` (a :class:`PPOHyper` of arrays)."""
         state = self.init(key, epsilon, hyper)
         return jax.lax.scan(lambda s, _: self.outer_iteration(s), state, None, length=self.config.outer_iterations)
 
-    def __call__(self, key: jax.Array, epsilon: jax.Array | float | None = None,
-                 hyper: PPOHyper | None = None) -> tuple[TrainerState, dict]:
+    def __call__(
+        self, key: jax.Array, epsilon: jax.Array | float | None = None, hyper: PPOHyper | None = None
+    ) -> tuple[TrainerState, dict]:
         return self.train(key, epsilon, hyper)
 
 
@@ -263,7 +311,15 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None, algorithm: Algorit
     if algorithm.per_episode_systems:
         r = config.randomization
         ppo_task = RandomizedTask(task, parameterization, coords, r.half_width, r.distribution)
-    learner = make_ppo(config.ppo, ppo_task) if algorithm.learner is None else algorithm.learner(config.learner,
-                                                                                                  ppo_task)
-    return Trainer(config=config, task=task, coords=coords, ppo=learner, parameterization=parameterization,
-                   algorithm=algorithm, mesh=mesh)
+    learner = (
+        make_ppo(config.ppo, ppo_task) if algorithm.learner is None else algorithm.learner(config.learner, ppo_task)
+    )
+    return Trainer(
+        config=config,
+        task=task,
+        coords=coords,
+        ppo=learner,
+        parameterization=parameterization,
+        algorithm=algorithm,
+        mesh=mesh,
+    )
