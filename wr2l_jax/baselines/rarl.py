@@ -12,7 +12,7 @@ evaluation use the protagonist on the task without forces::
     returns = rarl.evaluate(state, model, key, num_episodes=16)       # the protagonist alone
 
 :class:`RARL` is a :class:`~wr2l_jax.ppo.train.PPO` (the protagonist's networks, update and acting) whose iteration
-is the alternation; its state is the protagonist's :class:`~wr2l_jax.ppo.state.TrainState` plus the adversary's.
+is the alternation; its state is the protagonist's :class:`~wr2l_jax.ppo.state.PPOState` plus the adversary's.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from wr2l_jax.ppo.config import PPOConfig, PPOHyper
 from wr2l_jax.ppo.networks import make_actor_critic
 from wr2l_jax.ppo.normalization import update_stats
 from wr2l_jax.ppo.rollout import PolicyFn, PolicyStep, Rollout, Transition, ValueFn
-from wr2l_jax.ppo.state import TrainState
+from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO
 from wr2l_jax.ppo.update import make_ppo_update
 
@@ -45,11 +45,11 @@ class AgentPair:
 
 
 @struct.dataclass
-class RARLState(TrainState):
+class RARLState(PPOState):
     """The protagonist's PPO state (its ``rollout`` holds the shared, forced worlds; ``env_steps`` counts every
     simulated step of both agents' rollouts) plus ``adversary``, the adversary's PPO state with ``rollout=None``."""
 
-    adversary: TrainState
+    adversary: PPOState
 
 
 def agent_batch(batch: Transition, agent: str, sign: float) -> Transition:

@@ -34,7 +34,7 @@ from wr2l_jax.ppo import losses
 from wr2l_jax.ppo.gae import gae_advantages
 from wr2l_jax.ppo.networks import ActorCritic
 from wr2l_jax.ppo.rollout import Transition
-from wr2l_jax.ppo.state import TrainState, make_optimizer, network_input
+from wr2l_jax.ppo.state import PPOState, make_optimizer, network_input
 from wr2l_jax.ppo.train import PPO, make_ppo
 from wr2l_jax.ppo.update import Minibatch, UpdateFn, flatten_batch, learning_rate
 
@@ -85,8 +85,8 @@ def natural_step(
 
 
 def fit_critic(
-    networks: ActorCritic, static: TRPOStatic, state: TrainState, samples: Minibatch, key: jax.Array
-) -> tuple[TrainState, jax.Array]:
+    networks: ActorCritic, static: TRPOStatic, state: PPOState, samples: Minibatch, key: jax.Array
+) -> tuple[PPOState, jax.Array]:
     """``update_epochs`` passes of shuffled minibatch Adam steps on PPO's value loss; returns the mean loss.
 
     The optimiser state is PPO's, over both networks: the actor's gradient here is zero, so Adam leaves it as is.
@@ -98,12 +98,12 @@ def fit_critic(
         values = networks.value(params, network_input(static, state.obs_stats, hyper, mb.obs))
         return losses.value_loss(values, mb.value, mb.target, hyper.value_clip_eps, static.clip_value_loss)
 
-    def minibatch_step(carry: TrainState, mb: Minibatch):
+    def minibatch_step(carry: PPOState, mb: Minibatch):
         value, grads = jax.value_and_grad(loss)(carry.params, mb)
         params, opt_state = descend(optimizer, step_size, carry.params, grads, carry.opt_state)
         return carry.replace(params=params, opt_state=opt_state), value
 
-    def epoch(carry: TrainState, epoch_key: jax.Array):
+    def epoch(carry: PPOState, epoch_key: jax.Array):
         order = jax.random.permutation(epoch_key, static.batch_size)
         split = lambda v: v[order].reshape(static.num_minibatches, static.minibatch_size, *v.shape[1:])  # noqa: E731
         return jax.lax.scan(minibatch_step, carry, jax.tree.map(split, samples))
@@ -121,7 +121,7 @@ def make_trpo_update(networks: ActorCritic, static: TRPOStatic) -> UpdateFn:
     ``step_accepted``, ``entropy`` (after the step), ``value_loss``, ``grad_norm`` (``‖g‖``), ``learning_rate``.
     """
 
-    def trpo_update(state: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainState, dict]:
+    def trpo_update(state: PPOState, batch: Transition, key: jax.Array) -> tuple[PPOState, dict]:
         hyper = state.hyper
         advantages, targets = gae_advantages(
             batch.reward * hyper.reward_scale,

@@ -17,7 +17,7 @@ from jax.sharding import Mesh
 
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
 from wr2l_jax.evaluation.systems import TestSystems
-from wr2l_jax.ppo.state import TrainState
+from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.run import restore_checkpoint
@@ -31,7 +31,7 @@ class LoadedRun:
     path: str
     config: TrainConfig
     ppo: PPO
-    state: TrainState
+    state: PPOState
     label: str
 
     @property

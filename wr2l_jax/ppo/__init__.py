@@ -3,7 +3,7 @@
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
 from wr2l_jax.ppo.presets import default_config
 from wr2l_jax.ppo.rollout import Transition
-from wr2l_jax.ppo.state import TrainState
+from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO, make_ppo, make_ppo_train
 
 __all__ = [
@@ -11,7 +11,7 @@ __all__ = [
     "PPOConfig",
     "PPOHyper",
     "PPOStatic",
-    "TrainState",
+    "PPOState",
     "Transition",
     "default_config",
     "make_ppo",

@@ -11,7 +11,7 @@ import numpy as np
 
 from wr2l_jax.export import Layers, NumpyPolicy
 from wr2l_jax.ppo.normalization import VAR_EPS
-from wr2l_jax.ppo.state import TrainState
+from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO
 
 
@@ -21,7 +21,7 @@ def _dense_layers(module_params: dict) -> Layers:
     return tuple((np.asarray(mlp[n]["kernel"], np.float32), np.asarray(mlp[n]["bias"], np.float32)) for n in names)
 
 
-def numpy_policy(ppo: PPO, state: TrainState, meta: Mapping[str, Any] | None = None) -> NumpyPolicy:
+def numpy_policy(ppo: PPO, state: PPOState, meta: Mapping[str, Any] | None = None) -> NumpyPolicy:
     """The deterministic policy of ``ppo.act_fn(state)`` (and the critic) in numpy; ``meta`` is carried along.
 
     Learners built on PPO (``wr2l``, ``ppo``, ``dr``, ``epopt``, ``trpo``, ``rarl``'s protagonist) export; the

@@ -13,7 +13,7 @@ from wr2l_jax.ppo.rollout import RolloutState
 
 
 @struct.dataclass
-class TrainState:
+class PPOState:
     """Everything PPO carries from one iteration to the next (a pytree; ``vmap`` adds a leading axis).
 
     Attributes:

@@ -25,7 +25,7 @@ from wr2l_jax.ppo.config import PPOConfig, PPOHyper
 from wr2l_jax.ppo.networks import ActorCritic, make_actor_critic
 from wr2l_jax.ppo.normalization import init_stats, update_stats
 from wr2l_jax.ppo.rollout import PolicyFn, PolicyStep, Rollout, Transition, ValueFn
-from wr2l_jax.ppo.state import TrainState, make_optimizer, network_input
+from wr2l_jax.ppo.state import PPOState, make_optimizer, network_input
 from wr2l_jax.ppo.update import UpdateFn, make_ppo_update
 
 
@@ -47,12 +47,12 @@ class PPO:
     rollout: Rollout
     update: UpdateFn
 
-    def init(self, key: jax.Array, model: Any, hyper: PPOHyper | None = None) -> TrainState:
+    def init(self, key: jax.Array, model: Any, hyper: PPOHyper | None = None) -> PPOState:
         """A fresh state: new parameters and optimiser, every world reset under ``model``."""
         hyper = (self.config.hyper if hyper is None else hyper).validate().as_arrays()
         k_params, k_worlds = jax.random.split(key)
         params = self.networks.init(k_params, self.task.obs_size)
-        return TrainState(
+        return PPOState(
             params=params,
             opt_state=make_optimizer(hyper).init(params),
             obs_stats=init_stats(self.task.obs_size),
@@ -63,11 +63,11 @@ class PPO:
             stopped=jnp.zeros((), bool),
         )
 
-    def reset_worlds(self, state: TrainState, model: Any, key: jax.Array) -> TrainState:
+    def reset_worlds(self, state: PPOState, model: Any, key: jax.Array) -> PPOState:
         """Restart every world's episode under ``model`` (otherwise episodes continue across a change of φ)."""
         return state.replace(rollout=self.rollout.reset(model, key))
 
-    def policy_fn(self, state: TrainState) -> PolicyFn:
+    def policy_fn(self, state: PPOState) -> PolicyFn:
         """The stochastic behaviour policy of ``state`` (observations normalised with its frozen statistics)."""
         static = self.config.static
 
@@ -84,11 +84,11 @@ class PPO:
 
         return policy
 
-    def value_fn(self, state: TrainState) -> ValueFn:
+    def value_fn(self, state: PPOState) -> ValueFn:
         static = self.config.static
         return lambda obs: self.networks.value(state.params, network_input(static, state.obs_stats, state.hyper, obs))
 
-    def act_fn(self, state: TrainState, deterministic: bool = True) -> Callable[[jax.Array, jax.Array], jax.Array]:
+    def act_fn(self, state: PPOState, deterministic: bool = True) -> Callable[[jax.Array, jax.Array], jax.Array]:
         """``(obs [N, obs_size], key) -> env action``: the policy's mode, or a sample when not ``deterministic``."""
         static = self.config.static
 
@@ -98,7 +98,7 @@ class PPO:
 
         return act
 
-    def collect(self, state: TrainState, model: Any, key: jax.Array) -> tuple[TrainState, Transition, dict]:
+    def collect(self, state: PPOState, model: Any, key: jax.Array) -> tuple[PPOState, Transition, dict]:
         """One ``[T, B]`` rollout under ``model`` with the current policy; the worlds advance, nothing else."""
         rollout, batch, episodes = self.rollout.run(
             state.rollout, model, self.policy_fn(state), self.value_fn(state), key
@@ -110,7 +110,7 @@ class PPO:
         }
         return state.replace(rollout=rollout), batch, metrics
 
-    def _active_iteration(self, state: TrainState, model: Any, key: jax.Array) -> tuple[TrainState, dict]:
+    def _active_iteration(self, state: PPOState, model: Any, key: jax.Array) -> tuple[PPOState, dict]:
         k_rollout, k_update = jax.random.split(key)
         state, batch, rollout_metrics = self.collect(state, model, k_rollout)
         state, metrics = self.update(state, batch, k_update)
@@ -123,7 +123,7 @@ class PPO:
         )
         return state, {**rollout_metrics, **metrics, "env_steps": state.env_steps, "stopped": stopped}
 
-    def iteration(self, state: TrainState, model: Any, key: jax.Array) -> tuple[TrainState, dict]:
+    def iteration(self, state: PPOState, model: Any, key: jax.Array) -> tuple[PPOState, dict]:
         """One PPO iteration under ``model``: rollout, update, then the observation statistics absorb the batch.
 
         Once ``state.stopped`` (the entropy rule fired) it returns ``state`` unchanged, with NaN metrics apart
@@ -133,14 +133,14 @@ class PPO:
         """
         shapes = jax.eval_shape(self._active_iteration, state, model, key)[1]
 
-        def frozen(state: TrainState) -> tuple[TrainState, dict]:
+        def frozen(state: PPOState) -> tuple[PPOState, dict]:
             kept = {"episodes": jnp.zeros((), shapes["episodes"].dtype), "env_steps": state.env_steps}
             metrics = {k: jnp.full(s.shape, jnp.nan, s.dtype) for k, s in shapes.items() if k not in (*kept, "stopped")}
             return state, {**metrics, **kept, "stopped": state.stopped}
 
         return jax.lax.cond(state.stopped, frozen, lambda s: self._active_iteration(s, model, key), state)
 
-    def run(self, state: TrainState, model: Any, key: jax.Array, num_iterations: int) -> tuple[TrainState, dict]:
+    def run(self, state: PPOState, model: Any, key: jax.Array, num_iterations: int) -> tuple[PPOState, dict]:
         """``num_iterations`` (static) iterations under one model as a ``lax.scan``: a chunk for a host loop.
 
         Returns the final state and metrics stacked to ``[num_iterations]``.
@@ -149,7 +149,7 @@ class PPO:
         return jax.lax.scan(step, state, jax.random.split(key, num_iterations))
 
     def evaluate(
-        self, state: TrainState, model: Any, key: jax.Array, num_episodes: int, deterministic: bool = True
+        self, state: PPOState, model: Any, key: jax.Array, num_episodes: int, deterministic: bool = True
     ) -> jax.Array:
         """``[num_episodes]`` undiscounted returns of whole episodes (at most ``task.max_steps`` steps) of the
         current policy under one ``model``; :func:`wr2l_jax.episodes.episode_returns`. Many models at once:
@@ -177,13 +177,13 @@ def make_ppo(config: PPOConfig, task: Task, model_axes: Any = None) -> PPO:
     )
 
 
-def make_ppo_train(config: PPOConfig, task: Task, model_axes: Any = None) -> Callable[..., tuple[TrainState, dict]]:
+def make_ppo_train(config: PPOConfig, task: Task, model_axes: Any = None) -> Callable[..., tuple[PPOState, dict]]:
     """``train(key, model, hyper=None) -> (state, metrics)``: ``config.static.num_iterations`` PPO iterations
     under a fixed ``model`` (the PPO baseline), metrics ``[num_iterations]``. Jit it; ``vmap`` it over keys
     (seeds) or over ``hyper`` (a :class:`PPOHyper` of arrays)."""
     ppo = make_ppo(config, task, model_axes)
 
-    def train(key: jax.Array, model: Any, hyper: PPOHyper | None = None) -> tuple[TrainState, dict]:
+    def train(key: jax.Array, model: Any, hyper: PPOHyper | None = None) -> tuple[PPOState, dict]:
         k_init, k_run = jax.random.split(key)
         state = ppo.init(k_init, model, hyper)
         return ppo.run(state, model, k_run, config.static.num_iterations)

@@ -15,9 +15,9 @@ from wr2l_jax.ppo.gae import gae_advantages
 from wr2l_jax.ppo.networks import ActorCritic, ActorCriticParams
 from wr2l_jax.ppo.normalization import RunningStats
 from wr2l_jax.ppo.rollout import Transition
-from wr2l_jax.ppo.state import TrainState, make_optimizer, network_input
+from wr2l_jax.ppo.state import PPOState, make_optimizer, network_input
 
-UpdateFn = Callable[[TrainState, Transition, jax.Array], tuple[TrainState, dict]]
+UpdateFn = Callable[[PPOState, Transition, jax.Array], tuple[PPOState, dict]]
 
 
 @struct.dataclass
@@ -44,7 +44,7 @@ class LossTerms:
     clip_fraction: jax.Array
 
 
-def learning_rate(static: PPOStatic, state: TrainState) -> jax.Array:
+def learning_rate(static: PPOStatic, state: PPOState) -> jax.Array:
     """``[]`` the step size of this iteration: constant, or linearly annealed to 0 over ``num_iterations``."""
     if not static.anneal_lr:
         return state.hyper.learning_rate
@@ -103,7 +103,7 @@ def make_ppo_update(networks: ActorCritic, static: PPOStatic) -> UpdateFn:
     """
     grad_fn = jax.grad(make_loss(networks, static), has_aux=True)
 
-    def ppo_update(state: TrainState, batch: Transition, key: jax.Array) -> tuple[TrainState, dict]:
+    def ppo_update(state: PPOState, batch: Transition, key: jax.Array) -> tuple[PPOState, dict]:
         hyper = state.hyper
         advantages, targets = gae_advantages(
             batch.reward * hyper.reward_scale,
@@ -118,13 +118,13 @@ def make_ppo_update(networks: ActorCritic, static: PPOStatic) -> UpdateFn:
         optimizer = make_optimizer(hyper)
         step_size = learning_rate(static, state)
 
-        def minibatch_step(carry: TrainState, mb: Minibatch):
+        def minibatch_step(carry: PPOState, mb: Minibatch):
             grads, terms = grad_fn(carry.params, mb, carry.obs_stats, hyper)
             updates, opt_state = optimizer.update(grads, carry.opt_state, carry.params)
             params = optax.apply_updates(carry.params, jax.tree.map(lambda u: -step_size * u, updates))
             return carry.replace(params=params, opt_state=opt_state), (terms, optax.tree.norm(grads))
 
-        def epoch(carry: TrainState, epoch_key: jax.Array):
+        def epoch(carry: PPOState, epoch_key: jax.Array):
             order = jax.random.permutation(epoch_key, static.batch_size)
             split = lambda x: x[order].reshape(static.num_minibatches, static.minibatch_size, *x.shape[1:])
             return jax.lax.scan(minibatch_step, carry, jax.tree.map(split, samples))

@@ -37,7 +37,7 @@ from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite, smoothed_hessian
 from wr2l_jax.ppo.config import PPOHyper
-from wr2l_jax.ppo.state import TrainState
+from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO, make_ppo
 from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
 from wr2l_jax.train import algorithms
@@ -62,7 +62,7 @@ class TrainerState:
       key: the run's base key; outer iteration ``i`` uses ``fold_in(key, i)``.
     """
 
-    ppo: TrainState
+    ppo: PPOState
     x: jax.Array
     ball: WassersteinBall
     bucket: Bucket
@@ -201,7 +201,7 @@ class Trainer:
             key=k_run,
         )
 
-    def objective(self, ppo_state: TrainState):
+    def objective(self, ppo_state: PPOState):
         """``J(x, key) -> []``: the current (stochastic) policy's mean return at normalised ``x``."""
         cfg = self.config.wr2l
         # Fixed-length episodes: the env steps a Phase I iteration simulates are then known exactly
@@ -216,7 +216,7 @@ class Trainer:
             stop_early=False,
         )
 
-    def nominal_return(self, ppo_state: TrainState, key: jax.Array) -> jax.Array:
+    def nominal_return(self, ppo_state: PPOState, key: jax.Array) -> jax.Array:
         """``[]`` the deterministic policy's mean return at φ0 over ``episodes`` fixed-length episodes (the
         ``return_nominal`` metric; ``eval_env_steps`` steps)."""
         cfg = self.config.wr2l
