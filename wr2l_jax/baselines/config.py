@@ -301,3 +301,13 @@ class RARLConfig(PPOConfig):
     def steps_per_iteration(self) -> int:
         """Env steps one RARL iteration simulates (both agents' rollouts)."""
         return (self.protagonist_iterations + self.adversary_iterations) * self.static.batch_size
+
+
+# Each learner config's (static, hyper) classes, so a config can be rebuilt from its dataclasses.asdict (a run
+# directory's config.json).
+LEARNER_PARTS = {
+    DDPGConfig: (DDPGStatic, DDPGHyper),
+    ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper),
+    TRPOConfig: (TRPOStatic, TRPOHyper),
+    RARLConfig: (PPOStatic, PPOHyper),
+}

@@ -31,12 +31,11 @@ from wr2l_jax.baselines.natural_gradient import (
 from wr2l_jax.baselines.optim import descend
 from wr2l_jax.envs.base import Task
 from wr2l_jax.ppo import losses
-from wr2l_jax.ppo.gae import gae_advantages
 from wr2l_jax.ppo.networks import ActorCritic
 from wr2l_jax.ppo.rollout import Transition
 from wr2l_jax.ppo.state import PPOState, make_optimizer, network_input
 from wr2l_jax.ppo.train import PPO, make_ppo
-from wr2l_jax.ppo.update import Minibatch, UpdateFn, flatten_batch, learning_rate
+from wr2l_jax.ppo.update import Minibatch, UpdateFn, learning_rate, minibatch_epochs, rollout_samples
 
 
 class TRPO(PPO):
@@ -103,12 +102,7 @@ def fit_critic(
         params, opt_state = descend(optimizer, step_size, carry.params, grads, carry.opt_state)
         return carry.replace(params=params, opt_state=opt_state), value
 
-    def epoch(carry: PPOState, epoch_key: jax.Array):
-        order = jax.random.permutation(epoch_key, static.batch_size)
-        split = lambda v: v[order].reshape(static.num_minibatches, static.minibatch_size, *v.shape[1:])  # noqa: E731
-        return jax.lax.scan(minibatch_step, carry, jax.tree.map(split, samples))
-
-    state, values = jax.lax.scan(epoch, state, jax.random.split(key, static.update_epochs))
+    state, values = minibatch_epochs(minibatch_step, state, samples, key, static)
     return state, jnp.mean(values)
 
 
@@ -123,16 +117,7 @@ def make_trpo_update(networks: ActorCritic, static: TRPOStatic) -> UpdateFn:
 
     def trpo_update(state: PPOState, batch: Transition, key: jax.Array) -> tuple[PPOState, dict]:
         hyper = state.hyper
-        advantages, targets = gae_advantages(
-            batch.reward * hyper.reward_scale,
-            batch.value,
-            batch.next_value,
-            batch.terminated,
-            batch.done,
-            hyper.gamma,
-            hyper.gae_lambda,
-        )
-        samples = flatten_batch(batch, advantages, targets)
+        samples = rollout_samples(batch, hyper)
         advantage = losses.standardize(samples.advantage) if static.normalize_advantages else samples.advantage
         x = network_input(static, state.obs_stats, hyper, samples.obs)
         actor, search, diagnostics = natural_step(networks, state.params.actor, x, samples, advantage, hyper, static)

@@ -92,6 +92,34 @@ def flatten_batch(batch: Transition, advantages: jax.Array, targets: jax.Array) 
     )
 
 
+def rollout_samples(batch: Transition, hyper) -> Minibatch:
+    """``[T, B]`` rollout → ``[T * B]`` samples with GAE advantages and value targets (rewards scaled by
+    ``hyper.reward_scale``, discounted by ``hyper.gamma``, mixed by ``hyper.gae_lambda``)."""
+    advantages, targets = gae_advantages(
+        batch.reward * hyper.reward_scale,
+        batch.value,
+        batch.next_value,
+        batch.terminated,
+        batch.done,
+        hyper.gamma,
+        hyper.gae_lambda,
+    )
+    return flatten_batch(batch, advantages, targets)
+
+
+def minibatch_epochs(step: Callable, state: PPOState, samples: Minibatch, key: jax.Array, static: PPOStatic):
+    """``update_epochs`` passes over ``samples``, each in ``num_minibatches`` shuffled minibatches:
+    ``step(state, minibatch) -> (state, out)`` as nested ``lax.scan``; returns the state and ``out`` stacked
+    ``[epochs, minibatches, ...]``."""
+
+    def epoch(carry: PPOState, epoch_key: jax.Array):
+        order = jax.random.permutation(epoch_key, static.batch_size)
+        split = lambda x: x[order].reshape(static.num_minibatches, static.minibatch_size, *x.shape[1:])  # noqa: E731
+        return jax.lax.scan(step, carry, jax.tree.map(split, samples))
+
+    return jax.lax.scan(epoch, state, jax.random.split(key, static.update_epochs))
+
+
 def make_ppo_update(networks: ActorCritic, static: PPOStatic) -> UpdateFn:
     """``ppo_update(train_state, batch, key) -> (train_state, metrics)``.
 
@@ -105,16 +133,7 @@ def make_ppo_update(networks: ActorCritic, static: PPOStatic) -> UpdateFn:
 
     def ppo_update(state: PPOState, batch: Transition, key: jax.Array) -> tuple[PPOState, dict]:
         hyper = state.hyper
-        advantages, targets = gae_advantages(
-            batch.reward * hyper.reward_scale,
-            batch.value,
-            batch.next_value,
-            batch.terminated,
-            batch.done,
-            hyper.gamma,
-            hyper.gae_lambda,
-        )
-        samples = flatten_batch(batch, advantages, targets)
+        samples = rollout_samples(batch, hyper)
         optimizer = make_optimizer(hyper)
         step_size = learning_rate(static, state)
 
@@ -124,12 +143,7 @@ def make_ppo_update(networks: ActorCritic, static: PPOStatic) -> UpdateFn:
             params = optax.apply_updates(carry.params, jax.tree.map(lambda u: -step_size * u, updates))
             return carry.replace(params=params, opt_state=opt_state), (terms, optax.tree.norm(grads))
 
-        def epoch(carry: PPOState, epoch_key: jax.Array):
-            order = jax.random.permutation(epoch_key, static.batch_size)
-            split = lambda x: x[order].reshape(static.num_minibatches, static.minibatch_size, *x.shape[1:])
-            return jax.lax.scan(minibatch_step, carry, jax.tree.map(split, samples))
-
-        state, (terms, grad_norms) = jax.lax.scan(epoch, state, jax.random.split(key, static.update_epochs))
+        state, (terms, grad_norms) = minibatch_epochs(minibatch_step, state, samples, key, static)
         metrics = {
             "loss": jnp.mean(terms.total),
             "policy_loss": jnp.mean(terms.policy),

@@ -14,18 +14,7 @@ from typing import Any
 
 from wr2l_jax import config_paths
 from wr2l_jax.adversary import PERTURBATIONS
-from wr2l_jax.baselines.config import (
-    ActionRobustConfig,
-    ActionRobustHyper,
-    ActionRobustStatic,
-    DDPGConfig,
-    DDPGHyper,
-    DDPGStatic,
-    RARLConfig,
-    TRPOConfig,
-    TRPOHyper,
-    TRPOStatic,
-)
+from wr2l_jax.baselines.config import LEARNER_PARTS, RARLConfig, TRPOConfig, TRPOHyper, TRPOStatic
 from wr2l_jax.baselines.presets import default_config as baseline_default
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
@@ -257,15 +246,9 @@ class TrainConfig:
         return json.dumps(self.to_json(), indent=2, sort_keys=True)
 
 
-# The learner configurations a run directory can hold: (config, static, hyper) classes by the config's name.
-LEARNER_CONFIGS = {c.__name__: c for c in (PPOConfig, DDPGConfig, ActionRobustConfig, TRPOConfig, RARLConfig)}
-_PARTS = {
-    PPOConfig: (PPOStatic, PPOHyper),
-    DDPGConfig: (DDPGStatic, DDPGHyper),
-    ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper),
-    TRPOConfig: (TRPOStatic, TRPOHyper),
-    RARLConfig: (PPOStatic, PPOHyper),
-}
+# The learner configurations a run directory can hold, by name, with their (static, hyper) classes.
+_PARTS = {PPOConfig: (PPOStatic, PPOHyper), **LEARNER_PARTS}
+LEARNER_CONFIGS = {c.__name__: c for c in _PARTS}
 
 
 def _tuples(values: Mapping[str, Any]) -> dict[str, Any]:
@@ -287,13 +270,38 @@ def learner_steps_per_iteration(learner) -> int:
     return static.steps_per_iteration if hasattr(static, "steps_per_iteration") else static.batch_size
 
 
+def _on_ppo_shapes(learner, ppo: PPOConfig):
+    """A TRPO or RARL config (both built on PPO's networks and rollouts) on ``ppo``'s rollout, network and
+    update shapes and PPO hyper-parameters, keeping only what is its own (TRPO's trust region, RARL's forces and
+    alternation): the two compare with PPO at the same batch. Others are returned as they are."""
+    if isinstance(learner, RARLConfig):
+        return dataclasses.replace(learner, static=ppo.static, hyper=ppo.hyper)
+    if not isinstance(learner, TRPOConfig):
+        return learner
+    own_static = {
+        f.name: getattr(learner.static, f.name)
+        for f in dataclasses.fields(TRPOStatic)
+        if f.name not in {g.name for g in dataclasses.fields(PPOStatic)}
+    }
+    own_hyper = {
+        f.name: getattr(learner.hyper, f.name)
+        for f in dataclasses.fields(TRPOHyper)
+        if f.name not in {g.name for g in dataclasses.fields(PPOHyper)}
+    }
+    return TRPOConfig(
+        TRPOStatic(**dataclasses.asdict(ppo.static), **own_static),
+        TRPOHyper(**dataclasses.asdict(ppo.hyper), **own_hyper),
+    )
+
+
 def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
-    """For a baseline with its own learner: that learner's per-task default, with as many iterations per outer
-    iteration as spend (about) the same env steps as the PPO budget of ``base``."""
+    """For a baseline with its own learner: its per-task default (TRPO and RARL on ``base``'s PPO shapes), with
+    as many iterations per outer iteration as spend (about) the same env steps as the PPO budget of ``base``."""
     wanted = algorithms.get(algo).learner_config
     if wanted is None:
         return {}
-    learner = baseline_default(algo, base.env if base.env != "cartpole_discrete" else "cartpole")
+    env = base.env if base.env != "cartpole_discrete" else "cartpole"
+    learner = _on_ppo_shapes(baseline_default(algo, env), base.ppo)
     per_outer = max(1, round(base.env_steps_per_outer / learner_steps_per_iteration(learner)))
     static = dataclasses.replace(learner.static, num_iterations=per_outer * base.outer_iterations)
     return {"learner": dataclasses.replace(learner, static=static), "ppo_iterations": per_outer}

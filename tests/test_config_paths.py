@@ -1,0 +1,65 @@
+"""Config by dotted path (``TrainConfig.override``, ``wr2l train --set``) and the config.json round trip."""
+
+import pytest
+
+from wr2l_jax.cli import build_parser
+from wr2l_jax.cli.train import train_overrides
+from wr2l_jax.config_paths import parse_assignments
+from wr2l_jax.train.algorithms import ALGORITHMS
+from wr2l_jax.train.config import TrainConfig, preset
+
+
+def test_override_sets_nested_fields_and_parses_strings():
+    config = preset("hopper", "smoke").override(
+        {
+            "wr2l.epsilon": "0.05",
+            "ppo.hyper.learning_rate": 1e-3,
+            "phi0.torso.density": "1500",
+            "ppo.static.actor_hidden": "32,32",
+            "ppo.static.anneal_lr": "true",
+            "wr2l.hessian": "zero_order",
+        }
+    )
+    assert config.wr2l.epsilon == 0.05 and config.ppo.hyper.learning_rate == 1e-3
+    assert config.phi0 == {"torso.density": 1500.0} and config.ppo.static.actor_hidden == (32, 32)
+    assert config.ppo.static.anneal_lr is True and config.wr2l.hessian == "zero_order"
+
+
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        ({"wr2l.epsilonn": 1}, r"unknown config key 'wr2l.epsilonn'; did you mean 'wr2l.epsilon'"),
+        ({"wr2l": 3}, r"unknown config key 'wr2l'"),
+        ({"wr2l.epsilon": "abc"}, r"wr2l.epsilon = 'abc'; allowed: a float"),
+        ({"ppo.static.num_envs": "2.5"}, r"ppo.static.num_envs = '2.5'; allowed: a integer"),
+        ({"ppo.static.anneal_lr": "maybe"}, r"allowed: a bool \(true or false\)"),
+        ({"wr2l.epsilon": -1.0}, r"epsilon = -1.0; allowed: a finite float >= 0"),  # the dataclass's own check
+        ({"ppo.hyper.gamma": "2"}, r"gamma = 2.0; allowed: in \[0, 1\]"),
+        ({"wr2l.hessian": "exact"}, r"hessian = 'exact'; allowed: gauss_newton, zero_order"),
+    ],
+)
+def test_override_errors_name_the_key_and_what_is_allowed(changes, match):
+    with pytest.raises(ValueError, match=match):
+        preset("hopper", "smoke").override(changes)
+
+
+def test_set_on_the_command_line_wins_over_the_flags():
+    args = build_parser().parse_args(
+        ["train", "--env", "cartpole", "--epsilon", "0.1", "--set", "wr2l.epsilon=0.2", "--set", "seed=3"]
+    )
+    changes = train_overrides(args)
+    assert changes["wr2l.epsilon"] == "0.2" and changes["seed"] == "3"
+    config = preset("cartpole", "smoke").override(changes)
+    assert config.wr2l.epsilon == 0.2 and config.seed == 3
+    with pytest.raises(ValueError, match="allowed: KEY=VALUE"):
+        parse_assignments(["wr2l.epsilon"])
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_config_json_round_trips_for_every_algorithm(algo):
+    config = preset("hopper", "smoke", algo=algo)
+    assert TrainConfig.from_json(config.to_json()) == config
+    if ALGORITHMS[algo].learner_config is not None:  # a baseline's own learner, at the PPO budget
+        ppo = preset("hopper", "smoke", algo="ppo")
+        assert isinstance(config.learner, ALGORITHMS[algo].learner_config)
+        assert abs(config.env_steps_per_outer - ppo.env_steps_per_outer) <= 0.5 * ppo.env_steps_per_outer
