@@ -31,7 +31,7 @@ import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROOT = os.path.join(REPO, "campaign")
-KEEP_SUFFIXES = (".json", ".jsonl", ".md", ".png", ".csv", ".txt")
+KEEP_SUFFIXES = (".json", ".jsonl", ".md", ".png", ".csv", ".txt", ".npz")
 SKIP_DIRS = ("checkpoints", "tb")
 
 
@@ -45,12 +45,15 @@ class Stage:
         interpreter.
       timeout_s: the stage's wall-clock limit (compile included); the campaign's ``--deadline-s`` may cut it.
       what: one line for ``--list``.
+      shared: a directory under the root that several stages fill (``{root}/<shared>`` in the commands), archived
+        with each of them.
     """
 
     name: str
     commands: tuple[tuple[str, ...], ...]
     timeout_s: float
     what: str
+    shared: str | None = None
 
 
 def _ppo_stage(task: str, max_train_s: int) -> Stage:
@@ -78,6 +81,45 @@ def _ppo_stage(task: str, max_train_s: int) -> Stage:
         ),
         timeout_s=max_train_s + 200,
         what=f"PPO at φ0 on {task}, 3 seeds vmapped in one program, {max_train_s} s of training, curves",
+    )
+
+
+# The figures' budget on the GPU: 20 outer iterations of the paper preset (13.1M env steps per hopper run, the
+# paper preset's 50M would not fit a call), every run of a figure at the same budget.
+FIGURE_BUDGET = ("--set", "outer_iterations=20")
+
+
+def _figure_stages(fig: str, script: str, what: str, algos: tuple[str, ...]) -> tuple[Stage, ...]:
+    """One stage per algorithm of a figure (its 3 seeds vmapped: one compile), all sharing ``{root}/<fig>``: each
+    trains and evaluates its own group and rewrites the table and plot with every group complete so far."""
+    baselines = [a for a in algos if a != "wr2l"]
+    return tuple(
+        Stage(
+            f"{fig}-{algo}",
+            (
+                (
+                    "python",
+                    f"experiments/{script}",
+                    "--preset",
+                    "paper",
+                    "--envs",
+                    "hopper",
+                    "--algos",
+                    algo,
+                    "--baselines",
+                    *baselines,
+                    *FIGURE_BUDGET,
+                    "--runs",
+                    f"{{root}}/{fig}/runs",
+                    "--out",
+                    f"{{root}}/{fig}",
+                ),
+            ),
+            timeout_s=540,
+            what=f"{what}: {algo}, 3 seeds, and its evaluation; the table and plot gather every finished group",
+            shared=fig,
+        )
+        for algo in algos
     )
 
 
@@ -120,69 +162,15 @@ STAGES: dict[str, Stage] = {
         _ppo_stage("hopper", 180),
         _ppo_stage("walker2d", 180),
         _ppo_stage("halfcheetah", 180),
-        Stage(
-            "fig3",
-            (
-                (
-                    "python",
-                    "experiments/fig3_torso_density.py",
-                    "--preset",
-                    "paper",
-                    "--envs",
-                    "hopper",
-                    "--runs",
-                    "{out}/runs",
-                    "--out",
-                    "{out}",
-                ),
-            ),
-            timeout_s=540,
-            what="Fig. 3 hopper: WR2L, PPO, DR, EPOpt on torso density, 3 seeds, then the 1D sweep",
-        ),
-        Stage(
-            "fig4",
-            (
-                (
-                    "python",
-                    "experiments/fig4_heatmaps.py",
-                    "--preset",
-                    "paper",
-                    "--envs",
-                    "hopper",
-                    "--runs",
-                    "{out}/runs",
-                    "--out",
-                    "{out}",
-                ),
-            ),
-            timeout_s=540,
-            what="Fig. 4 hopper: torso density x friction heat maps",
-        ),
-        Stage(
-            "fig5",
-            (
-                (
-                    "python",
-                    "experiments/fig5_random_systems.py",
-                    "--preset",
-                    "paper",
-                    "--envs",
-                    "hopper",
-                    "--runs",
-                    "{out}/runs",
-                    "--out",
-                    "{out}",
-                ),
-            ),
-            timeout_s=540,
-            what="Fig. 5 hopper: 1,000 random high-D systems",
-        ),
+        *_figure_stages("fig3", "fig3_torso_density.py", "hopper 1D (torso density)", ("wr2l", "ppo", "dr", "epopt")),
+        *_figure_stages("fig4", "fig4_heatmaps.py", "hopper 2D heat maps (two ε)", ("wr2l", "ppo", "dr", "epopt")),
+        *_figure_stages("fig5", "fig5_random_systems.py", "hopper, 1,000 random high-D systems", ("wr2l", "ppo", "dr")),
     )
 }
 
 
-def _resolve(command: tuple[str, ...], out: str) -> list[str]:
-    words = [w.replace("{out}", out) for w in command]
+def _resolve(command: tuple[str, ...], out: str, root: str) -> list[str]:
+    words = [w.replace("{out}", out).replace("{root}", root) for w in command]
     if words[0] == "python":
         return [sys.executable, *words[1:]]
     if words[0] == "wr2l":
@@ -225,7 +213,7 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "JAX_DEFAULT_MATMUL_PRECISION": "highest"}
     with open(os.path.join(out, "log.txt"), "a") as log:
         for command in stage.commands:
-            words = _resolve(command, out)
+            words = _resolve(command, out, root)
             left = limit_s - (time.perf_counter() - t_stage)
             t0 = time.perf_counter()
             log.write(f"$ {' '.join(words)}\n")
@@ -250,10 +238,12 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
 
 
 def write_archive(path: str, root: str, names: list[str]) -> None:
-    """The small result files of the stages ``names`` in one ``.tar.gz`` with paths ``campaign/<stage>/...``."""
+    """The small result files of the stages ``names`` (and the directories they share) in one ``.tar.gz`` with
+    paths ``campaign/<stage>/...``."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    folders = list(dict.fromkeys(f for n in names for f in (n, STAGES[n].shared if n in STAGES else None) if f))
     with tarfile.open(path, "w:gz") as tar:
-        for name in names:
+        for name in folders:
             for folder, dirs, files in os.walk(os.path.join(root, name)):
                 dirs[:] = [d for d in dirs if d not in SKIP_DIRS]
                 for file in files:

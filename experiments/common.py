@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
+import json
 import os
 import sys
 import tempfile
@@ -24,10 +26,11 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from wr2l_jax import compile_cache
-from wr2l_jax.evaluation.core import summarize
+from wr2l_jax.config_paths import parse_assignments
+from wr2l_jax.evaluation.core import EvalResult, summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
-from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, evaluate_runs, load_run
-from wr2l_jax.train.config import preset
+from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, config_meta, evaluate_runs, load_run
+from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.run import train_runs
 
 BASELINES = ("ppo", "dr", "epopt", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp")
@@ -84,6 +87,21 @@ def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
         default=list(DEFAULT_BASELINES),
         help=f"baselines trained beside WR²L (default: {' '.join(DEFAULT_BASELINES)}); none: WR²L alone",
     )
+    p.add_argument(
+        "--algos",
+        nargs="*",
+        choices=("wr2l", *BASELINES),
+        default=None,
+        help="train only these algorithms' missing runs in this call (the others enter the table if their runs are "
+        "already complete): a figure split over several device calls",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a config field of every run by dotted path, e.g. --set outer_iterations=24 (a smaller budget); the "
+        "run directories' names carry it",
+    )
     return p
 
 
@@ -95,6 +113,8 @@ class Setup:
     out: str
     size: EvalSize
     baselines: tuple[str, ...] = DEFAULT_BASELINES
+    train_algos: tuple[str, ...] | None = None  # None: any algorithm may train
+    overrides: tuple[tuple[str, str], ...] = ()
 
 
 def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
@@ -109,7 +129,18 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
         tmp = tempfile.mkdtemp(prefix="wr2l-smoke-")
         runs, out = args.runs or os.path.join(tmp, "runs"), args.out or os.path.join(tmp, "results")
     os.makedirs(out, exist_ok=True)
-    return Setup(args.preset, tuple(range(n)), runs, out, EVAL_SIZES[args.preset], tuple(args.baselines))
+    overrides = tuple(sorted(parse_assignments(getattr(args, "set", None)).items()))
+    algos = getattr(args, "algos", None)
+    return Setup(
+        args.preset,
+        tuple(range(n)),
+        runs,
+        out,
+        EVAL_SIZES[args.preset],
+        tuple(args.baselines),
+        None if algos is None else tuple(algos),
+        overrides,
+    )
 
 
 def run_path(s: Setup, config) -> str:
@@ -117,6 +148,8 @@ def run_path(s: Setup, config) -> str:
     params = config.params if isinstance(config.params, str) else "-".join(config.params)
     detail = algo_detail(config, "-").replace("ε=", "eps").replace("±", "r").replace(" worst ", "-f")
     detail = detail.replace("α=", "alpha").replace("F=", "force")
+    if s.overrides:  # a changed budget or setting is a different run
+        detail += "-set" + hashlib.sha1(repr(s.overrides).encode()).hexdigest()[:8]
     return os.path.join(s.runs, f"{config.env}-{params}-{config.algo}{detail}-{s.preset}-seed{config.seed}")
 
 
@@ -125,8 +158,9 @@ def ensure_runs(
 ) -> dict[float | None, list[str]]:
     """The run directories of ``algo`` for every (ε, seed), ``{ε: [path per seed]}``; the missing ones are trained
     together as one vmapped program (:func:`wr2l_jax.train.run.train_runs`: they differ only in seed and ε).
-    ``ε = None`` keeps the preset's. A run directory that holds ``summary.json`` is reused."""
-    base = preset(env, s.preset, algo=algo, **overrides)
+    ``ε = None`` keeps the preset's. A run directory that holds ``summary.json`` is reused. An algorithm outside
+    ``s.train_algos`` trains nothing: its groups are ``None`` unless all their runs are complete."""
+    base = preset(env, s.preset, algo=algo, **overrides).override(dict(s.overrides))
     configs = {
         (eps, seed): dataclasses.replace(
             base, seed=seed, wr2l=base.wr2l if eps is None else dataclasses.replace(base.wr2l, epsilon=eps)
@@ -136,6 +170,9 @@ def ensure_runs(
     }
     paths = {k: run_path(s, c) for k, c in configs.items()}
     missing = [k for k, p in paths.items() if not os.path.exists(os.path.join(p, "summary.json"))]
+    if missing and s.train_algos is not None and algo not in s.train_algos:
+        print(f"{algo}: {len(missing)} run(s) missing and not trained in this call (--algos)", file=sys.stderr)
+        return {eps: None for eps in epsilons}
     started = [os.path.exists(os.path.join(paths[k], "config.json")) for k in missing]
     if all(started) or not any(started):
         groups = [missing] if missing else []
@@ -165,32 +202,73 @@ def wr2l_label(env: str, preset_name: str, epsilon: float | None) -> str:
     return f"wr2l ε = {preset(env, preset_name).wr2l.epsilon if epsilon is None else epsilon:g}"
 
 
+def _evaluation_cache(path: str, systems, s: Setup, seed: int) -> str:
+    """Where a run's returns on ``systems`` (with this episode count, step cap and key) are kept: a small
+    ``.npz`` in the run directory, so a figure can be assembled from runs whose checkpoints stayed elsewhere."""
+    digest = hashlib.sha1(np.ascontiguousarray(systems.phis, np.float64).tobytes())
+    digest.update(repr((systems.parameterization.names, s.size.episodes, s.size.max_steps, seed)).encode())
+    return os.path.join(path, "evaluations", f"{digest.hexdigest()[:16]}.npz")
+
+
+def _cached(path: str, build: Callable, s: Setup, seed: int) -> RunEvaluation | None:
+    with open(os.path.join(path, "config.json")) as f:
+        config = TrainConfig.from_json(json.load(f))
+    systems = build(config.task(), dict(config.phi0))
+    cache = _evaluation_cache(path, systems, s, seed)
+    if not os.path.exists(cache):
+        return None
+    with np.load(cache) as data:
+        result = EvalResult(
+            data["returns"], data["nominal"], data["lengths"], data["nominal_lengths"], int(data["stepped_world_steps"])
+        )
+    return RunEvaluation(config_meta(path, config), systems, result)
+
+
 def evaluate_groups(
     groups: dict[str, Sequence[str]], build: Callable, s: Setup, seed: int = 0
 ) -> dict[str, list[RunEvaluation]]:
-    """Evaluate every group (label -> run directories, one per seed) on ``build(task, phi0)``."""
+    """Every group (label -> run directories, one per seed) on ``build(task, phi0)``: each run's returns come
+    from its evaluation cache when present, else from its checkpoint (and are then cached)."""
     import jax
 
     paths = [p for ps in groups.values() for p in ps]
-    evaluations = evaluate_runs(
-        [load_run(p) for p in paths],
-        build,
-        jax.random.PRNGKey(seed),
-        episodes=s.size.episodes,
-        max_steps=s.size.max_steps,
-        progress=True,
-    )
-    by_path = dict(zip(paths, evaluations, strict=True))
+    by_path = {p: _cached(p, build, s, seed) for p in paths}
+    todo = [p for p, e in by_path.items() if e is None]
+    if todo:
+        evaluations = evaluate_runs(
+            [load_run(p) for p in todo],
+            build,
+            jax.random.PRNGKey(seed),
+            episodes=s.size.episodes,
+            max_steps=s.size.max_steps,
+            progress=True,
+        )
+        for p, e in zip(todo, evaluations, strict=True):
+            cache = _evaluation_cache(p, e.systems, s, seed)
+            os.makedirs(os.path.dirname(cache), exist_ok=True)
+            np.savez(cache, **e.result._asdict())
+            by_path[p] = e
     return {label: [by_path[p] for p in ps] for label, ps in groups.items()}
 
 
+def available(groups: dict[str, Sequence[str] | None]) -> dict[str, Sequence[str]]:
+    """The groups whose runs all exist (``ensure_runs`` gives ``None`` for the others); names the ones left out."""
+    left = [label for label, paths in groups.items() if paths is None]
+    if left:
+        print(f"not in this table (runs missing): {', '.join(left)}", file=sys.stderr)
+    return {label: paths for label, paths in groups.items() if paths is not None}
+
+
 def evaluate_and_plot(
-    groups: dict[str, Sequence[str]], build: Callable, s: Setup, png_name: str, title: str
+    groups: dict[str, Sequence[str] | None], build: Callable, s: Setup, png_name: str, title: str
 ) -> dict[str, list[RunEvaluation]]:
-    """:func:`evaluate_groups`, then one plot of every group's seed-mean in ``s.out/png_name``."""
-    results = evaluate_groups(groups, build, s)
-    systems = next(iter(results.values()))[0].systems
-    plot_systems(os.path.join(s.out, png_name), systems, [seed_series(k, v) for k, v in results.items()], title=title)
+    """:func:`evaluate_groups` of the :func:`available` groups, then one plot of every group's seed-mean in
+    ``s.out/png_name``."""
+    results = evaluate_groups(available(groups), build, s)
+    if results:
+        systems = next(iter(results.values()))[0].systems
+        series = [seed_series(k, v) for k, v in results.items()]
+        plot_systems(os.path.join(s.out, png_name), systems, series, title=title)
     return results
 
 
@@ -211,6 +289,13 @@ def table_rows(groups: dict[str, list[RunEvaluation]]) -> list[list[str]]:
             cells.append(f"{v.mean():.1f} ± {v.std():.1f}")
         rows.append([label, str(len(evaluations)), *cells])
     return rows
+
+
+def overrides_note(s: Setup) -> str:
+    """A sentence naming the ``--set`` changes every run of the figure was trained with (empty without)."""
+    if not s.overrides:
+        return ""
+    return " Every run's config was changed by " + ", ".join(f"`{k}={v}`" for k, v in s.overrides) + "."
 
 
 def write_markdown(path: str, title: str, notes: str, sections: Sequence[tuple[str, list[list[str]]]]) -> None:

@@ -19,6 +19,7 @@ from common import (
     baseline_groups,
     ensure_runs,
     evaluate_and_plot,
+    overrides_note,
     parser,
     setup,
     table_rows,
@@ -60,6 +61,7 @@ def main() -> None:
         f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
         f"Mean ± std over seeds. Plot: `{png}`."
     )
+    notes += overrides_note(s)
     write_markdown(
         os.path.join(s.out, f"fig2_{env}.md"),
         "Fig. 2: pole length",

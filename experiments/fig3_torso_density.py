@@ -16,6 +16,7 @@ from common import (
     baseline_groups,
     ensure_runs,
     evaluate_and_plot,
+    overrides_note,
     parser,
     setup,
     table_rows,
@@ -51,6 +52,7 @@ def main() -> None:
         f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
         f"Mean ± std over seeds."
     )
+    notes += overrides_note(s)
     write_markdown(os.path.join(s.out, "fig3_torso_density.md"), "Fig. 3: torso density", notes, sections)
 
 

@@ -19,6 +19,7 @@ from common import (
     baseline_groups,
     ensure_runs,
     evaluate_and_plot,
+    overrides_note,
     parser,
     setup,
     table_rows,
@@ -79,6 +80,7 @@ def main() -> None:
         f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
         f"Mean ± std over seeds; heat maps show the mean over seeds."
     )
+    notes += overrides_note(s)
     write_markdown(os.path.join(s.out, "fig4_heatmaps.md"), "Fig. 4: torso density × friction", notes, sections)
 
 

@@ -15,7 +15,16 @@ from __future__ import annotations
 
 import os
 
-from common import baseline_groups, ensure_runs, evaluate_and_plot, parser, setup, table_rows, write_markdown
+from common import (
+    baseline_groups,
+    ensure_runs,
+    evaluate_and_plot,
+    overrides_note,
+    parser,
+    setup,
+    table_rows,
+    write_markdown,
+)
 
 from wr2l_jax.evaluation.systems import random_systems
 
@@ -50,6 +59,7 @@ def main() -> None:
         f"clipped to its bounds (seed {args.systems_seed}), {s.size.episodes} episodes of at most "
         f"{s.size.max_steps} steps per system, deterministic policies. Mean ± std over seeds."
     )
+    notes += overrides_note(s)
     write_markdown(
         os.path.join(s.out, "fig5_random_systems.md"), "Fig. 5: random high-dimensional systems", notes, sections
     )

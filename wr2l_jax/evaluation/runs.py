@@ -114,17 +114,21 @@ class RunEvaluation(NamedTuple):
         }
 
 
-def run_meta(run: LoadedRun) -> dict[str, Any]:
-    c = run.config
+def config_meta(path: str, c: TrainConfig) -> dict[str, Any]:
+    """``{run, label, algo, seed, epsilon, params, phi0}`` of the run in ``path`` with config ``c``."""
     return {
-        "run": os.path.abspath(run.path),
-        "label": run.label,
+        "run": os.path.abspath(path),
+        "label": run_label(c),
         "algo": c.algo,
         "seed": c.seed,
         "epsilon": c.wr2l.epsilon if c.algo == "wr2l" else None,
         "params": c.params if isinstance(c.params, str) else list(c.params),
-        "phi0": run.phi0,
+        "phi0": dict(c.phi0),
     }
+
+
+def run_meta(run: LoadedRun) -> dict[str, Any]:
+    return config_meta(run.path, run.config)
 
 
 def evaluate_runs(
