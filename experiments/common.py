@@ -33,7 +33,7 @@ from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, con
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.run import train_runs
 
-BASELINES = ("ppo", "dr", "epopt", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp")
+BASELINES = ("ppo", "dr", "epopt", "epopt-traj", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp")
 DEFAULT_BASELINES = ("ppo", "dr", "epopt")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(REPO, "docs", "results")

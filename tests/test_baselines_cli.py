@@ -14,7 +14,7 @@ from wr2l_jax.evaluation.runs import evaluate_runs
 from wr2l_jax.evaluation.systems import Sweep
 from wr2l_jax.train.config import preset
 
-ALGOS = ("trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp")
+ALGOS = ("trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp", "epopt-traj")
 FILES = ("config.json", "metrics.jsonl", "summary.json", "curves.png", "phi.png", "tb", "checkpoints")
 
 
@@ -32,7 +32,12 @@ def ppo_summary(tmp_path_factory):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_train_writes_a_complete_run_directory_and_the_policy_evaluates(algo, tmp_path, ppo_summary):
     out = str(tmp_path / algo)
-    extra = {"pr-mdp": ["--alpha", "0.2"], "nr-mdp": ["--alpha", "0.2"], "rarl": ["--adv-force", "0.5"]}
+    extra = {
+        "pr-mdp": ["--alpha", "0.2"],
+        "nr-mdp": ["--alpha", "0.2"],
+        "rarl": ["--adv-force", "0.5"],
+        "epopt-traj": ["--epopt-fraction", "0.5"],
+    }
     assert (
         main(
             [
@@ -66,6 +71,8 @@ def test_train_writes_a_complete_run_directory_and_the_policy_evaluates(algo, tm
         assert float(run.config.learner.hyper.alpha) == pytest.approx(0.2)
     if algo == "rarl":
         assert run.config.learner.adv_force == pytest.approx(0.5)
+    if algo == "epopt-traj":
+        assert run.config.learner.fraction == pytest.approx(0.5)
     (evaluation,) = evaluate_runs(
         [run],
         lambda task, phi0: sweep_systems(task, [Sweep("pole.length", 0.5, 1.5, 2)], phi0),

@@ -1,8 +1,9 @@
-"""The paper's other baselines on the same machinery as PPO: DDPG, the action-robust PR-/NR-MDP (AR-DDPG), TRPO and
-RARL. Each learner mirrors :class:`wr2l_jax.ppo.train.PPO`: ``init(key, model, hyper=None)``,
-``run(state, model, key, num_iterations)`` (one ``lax.scan``), ``act_fn(state, deterministic=True)`` (the test-time
-policy: no adversary) and ``evaluate(state, model, key, num_episodes)``, all pure and jittable with the model an
-argument; ``make_<algo>(config, task, model_axes=None)`` builds one, :func:`default_config` gives per-task settings.
+"""The paper's other baselines on the same machinery as PPO: DDPG, the action-robust PR-/NR-MDP (AR-DDPG), TRPO,
+RARL and EPOpt's trajectory-level CVaR. Each learner mirrors :class:`wr2l_jax.ppo.train.PPO`: ``init(key, model,
+hyper=None)``, ``run(state, model, key, num_iterations)`` (one ``lax.scan``), ``act_fn(state, deterministic=True)``
+(the test-time policy: no adversary) and ``evaluate(state, model, key, num_episodes)``, all pure and jittable with
+the model an argument; ``make_<algo>(config, task, model_axes=None)`` builds one, :func:`default_config` gives
+per-task settings.
 """
 
 from wr2l_jax.baselines.action_robust import ActionRobustDDPG, ActionRobustState, make_action_robust
@@ -14,11 +15,13 @@ from wr2l_jax.baselines.config import (
     DDPGHyper,
     DDPGStatic,
     RARLConfig,
+    TrajectoryCVaRConfig,
     TRPOConfig,
     TRPOHyper,
     TRPOStatic,
 )
 from wr2l_jax.baselines.ddpg import DDPG, DDPGState, make_ddpg
+from wr2l_jax.baselines.epopt import TrajectoryCVaR, make_trajectory_cvar
 from wr2l_jax.baselines.presets import ALGOS, TASKS, default_config
 from wr2l_jax.baselines.rarl import RARL, RARLState, make_rarl
 from wr2l_jax.baselines.trpo import TRPO, make_trpo
@@ -43,9 +46,12 @@ __all__ = [
     "TRPOConfig",
     "TRPOHyper",
     "TRPOStatic",
+    "TrajectoryCVaR",
+    "TrajectoryCVaRConfig",
     "default_config",
     "make_action_robust",
     "make_ddpg",
     "make_rarl",
+    "make_trajectory_cvar",
     "make_trpo",
 ]

@@ -303,6 +303,24 @@ class RARLConfig(PPOConfig):
         return (self.protagonist_iterations + self.adversary_iterations) * self.static.batch_size
 
 
+@dataclasses.dataclass(frozen=True)
+class TrajectoryCVaRConfig(PPOConfig):
+    """EPOpt's trajectory-level CVaR (Rajeswaran et al. 2017) on PPO: every iteration plays one whole episode in
+    each of ``static.num_envs`` worlds (each under its own system) and updates on the worst ``fraction`` of those
+    trajectories. ``static.num_steps`` must reach the task's episode limit so that every trajectory is whole.
+
+    Attributes:
+      fraction: ε of the CVaR, in (0, 1]: the update keeps ``ceil(ε · num_envs)`` trajectories.
+    """
+
+    fraction: float = 0.1
+
+    def __post_init__(self):
+        super().__post_init__()
+        if isinstance(self.fraction, bool) or not (isinstance(self.fraction, int | float) and 0 < self.fraction <= 1):
+            raise ValueError(f"fraction = {self.fraction!r}; allowed: a float in (0, 1]")
+
+
 # Each learner config's (static, hyper) classes, so a config can be rebuilt from its dataclasses.asdict (a run
 # directory's config.json).
 LEARNER_PARTS = {
@@ -310,4 +328,5 @@ LEARNER_PARTS = {
     ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper),
     TRPOConfig: (TRPOStatic, TRPOHyper),
     RARLConfig: (PPOStatic, PPOHyper),
+    TrajectoryCVaRConfig: (PPOStatic, PPOHyper),
 }

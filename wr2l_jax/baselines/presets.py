@@ -45,13 +45,14 @@ from wr2l_jax.baselines.config import (
     DDPGHyper,
     DDPGStatic,
     RARLConfig,
+    TrajectoryCVaRConfig,
     TRPOConfig,
     TRPOHyper,
     TRPOStatic,
 )
 from wr2l_jax.ppo.presets import default_config as ppo_default
 
-ALGOS = ("ddpg", "pr-mdp", "nr-mdp", "trpo", "rarl")
+ALGOS = ("ddpg", "pr-mdp", "nr-mdp", "trpo", "rarl", "epopt-traj")
 TASKS = ("cartpole", "inverted_pendulum", "hopper", "walker2d", "halfcheetah")
 
 _AR_DDPG_STATIC = DDPGStatic(
@@ -126,7 +127,17 @@ def _rarl(task: str) -> RARLConfig:
     return RARLConfig(dataclasses.replace(ppo.static, num_iterations=half), ppo.hyper, adv_force=5.0)
 
 
-def default_config(algo: str, task: str) -> DDPGConfig | ActionRobustConfig | TRPOConfig | RARLConfig:
+def _trajectory_cvar(task: str) -> TrajectoryCVaRConfig:
+    """PPO's paper preset updating on the worst 10 % of 160 whole episodes per iteration (EPOpt's ε = 0.1)."""
+    ppo = ppo_default(task)
+    steps = 500 if task == "cartpole" else 1000  # the tasks' episode limits
+    static = dataclasses.replace(ppo.static, num_envs=160, num_steps=steps, num_minibatches=32)
+    return TrajectoryCVaRConfig(static, ppo.hyper, fraction=0.1)
+
+
+def default_config(
+    algo: str, task: str
+) -> DDPGConfig | ActionRobustConfig | TRPOConfig | RARLConfig | TrajectoryCVaRConfig:
     """The default configuration of baseline ``algo`` (one of :data:`ALGOS`) on ``task`` (one of :data:`TASKS`)."""
     if algo not in ALGOS:
         raise ValueError(f"unknown baseline {algo!r}; allowed: {', '.join(ALGOS)}")
@@ -136,4 +147,6 @@ def default_config(algo: str, task: str) -> DDPGConfig | ActionRobustConfig | TR
         return _DDPG[task]
     if algo in ("pr-mdp", "nr-mdp"):
         return _action_robust(task, algo[:2])
+    if algo == "epopt-traj":
+        return _trajectory_cvar(task)
     return _trpo(task) if algo == "trpo" else _rarl(task)

@@ -26,6 +26,8 @@ def train_overrides(args: argparse.Namespace) -> dict:
         "learner.hyper.alpha": args.alpha,
         "learner.adv_force": args.adv_force,
     }
+    if args.algo == "epopt-traj":  # its CVaR fraction belongs to its learner
+        flags["learner.fraction"] = flags.pop("randomization.fraction")
     changes = {k: v for k, v in flags.items() if v is not None}
     if args.params:
         changes["params"] = args.params if "," not in args.params else tuple(args.params.split(","))

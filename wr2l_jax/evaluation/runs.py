@@ -67,6 +67,8 @@ def algo_detail(config: TrainConfig, sep: str) -> str:
         detail = f"α={float(learner.hyper.alpha):g}"
     elif config.algo == "rarl":
         detail = f"F={learner.adv_force:g}"
+    elif config.algo == "epopt-traj":
+        detail = f"±{r.half_width:g} worst {learner.fraction:g}"
     return "" if detail is None else sep + detail
 
 

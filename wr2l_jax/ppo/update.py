@@ -17,12 +17,14 @@ from wr2l_jax.ppo.normalization import RunningStats
 from wr2l_jax.ppo.rollout import Transition
 from wr2l_jax.ppo.state import PPOState, make_optimizer, network_input
 
-UpdateFn = Callable[[PPOState, Transition, jax.Array], tuple[PPOState, dict]]
+# (state, batch [T, B], key, weight [T, B] or None) -> (state, metrics)
+UpdateFn = Callable[..., tuple[PPOState, dict]]
 
 
 @struct.dataclass
 class Minibatch:
-    """Flat samples ``[N, ...]`` (``N`` = minibatch size, or ``B * T`` before splitting)."""
+    """Flat samples ``[N, ...]`` (``N`` = minibatch size, or ``B * T`` before splitting); ``weight`` ``[N]`` is
+    each sample's weight in the loss means (1 unless an update says otherwise)."""
 
     obs: jax.Array
     action: jax.Array
@@ -30,6 +32,7 @@ class Minibatch:
     value: jax.Array
     advantage: jax.Array
     target: jax.Array
+    weight: jax.Array
 
 
 @struct.dataclass
@@ -58,29 +61,31 @@ def make_loss(networks: ActorCritic, static: PPOStatic) -> Callable:
     def loss(params: ActorCriticParams, mb: Minibatch, obs_stats: RunningStats, hyper) -> tuple[jax.Array, LossTerms]:
         obs = network_input(static, obs_stats, hyper, mb.obs)
         dist = networks.policy(params, obs)
-        log_prob = dist.log_prob(mb.action)
-        advantage = losses.standardize(mb.advantage) if static.normalize_advantages else mb.advantage
-        policy = losses.clipped_surrogate_loss(log_prob, mb.log_prob, advantage, hyper.clip_eps)
+        log_prob, w = dist.log_prob(mb.action), mb.weight
+        advantage = losses.standardize(mb.advantage, w) if static.normalize_advantages else mb.advantage
+        policy = losses.clipped_surrogate_loss(log_prob, mb.log_prob, advantage, hyper.clip_eps, w)
         value = losses.value_loss(
-            networks.value(params, obs), mb.value, mb.target, hyper.value_clip_eps, static.clip_value_loss
+            networks.value(params, obs), mb.value, mb.target, hyper.value_clip_eps, static.clip_value_loss, w
         )
-        entropy = losses.entropy_bonus(dist.entropy())
+        entropy = losses.entropy_bonus(dist.entropy(), w)
         total = policy + hyper.vf_coef * value - hyper.ent_coef * entropy
         terms = LossTerms(
             total=total,
             policy=policy,
             value=value,
             entropy=entropy,
-            approx_kl=losses.approx_kl(log_prob, mb.log_prob),
-            clip_fraction=losses.clip_fraction(log_prob, mb.log_prob, hyper.clip_eps),
+            approx_kl=losses.approx_kl(log_prob, mb.log_prob, w),
+            clip_fraction=losses.clip_fraction(log_prob, mb.log_prob, hyper.clip_eps, w),
         )
         return total, terms
 
     return loss
 
 
-def flatten_batch(batch: Transition, advantages: jax.Array, targets: jax.Array) -> Minibatch:
-    """``[T, B, ...]`` rollout to ``[T * B, ...]`` samples."""
+def flatten_batch(
+    batch: Transition, advantages: jax.Array, targets: jax.Array, weight: jax.Array | None = None
+) -> Minibatch:
+    """``[T, B, ...]`` rollout to ``[T * B, ...]`` samples; ``weight`` ``[T, B]`` defaults to ones."""
     flat = lambda x: x.reshape(-1, *x.shape[2:])
     return Minibatch(
         obs=flat(batch.obs),
@@ -89,12 +94,14 @@ def flatten_batch(batch: Transition, advantages: jax.Array, targets: jax.Array) 
         value=flat(batch.value),
         advantage=flat(advantages),
         target=flat(targets),
+        weight=flat(jnp.ones_like(batch.reward) if weight is None else weight),
     )
 
 
-def rollout_samples(batch: Transition, hyper) -> Minibatch:
+def rollout_samples(batch: Transition, hyper, weight: jax.Array | None = None) -> Minibatch:
     """``[T, B]`` rollout → ``[T * B]`` samples with GAE advantages and value targets (rewards scaled by
-    ``hyper.reward_scale``, discounted by ``hyper.gamma``, mixed by ``hyper.gae_lambda``)."""
+    ``hyper.reward_scale``, discounted by ``hyper.gamma``, mixed by ``hyper.gae_lambda``); ``weight`` ``[T, B]``
+    as in :func:`flatten_batch`."""
     advantages, targets = gae_advantages(
         batch.reward * hyper.reward_scale,
         batch.value,
@@ -104,7 +111,7 @@ def rollout_samples(batch: Transition, hyper) -> Minibatch:
         hyper.gamma,
         hyper.gae_lambda,
     )
-    return flatten_batch(batch, advantages, targets)
+    return flatten_batch(batch, advantages, targets, weight)
 
 
 def minibatch_epochs(step: Callable, state: PPOState, samples: Minibatch, key: jax.Array, static: PPOStatic):
@@ -121,19 +128,22 @@ def minibatch_epochs(step: Callable, state: PPOState, samples: Minibatch, key: j
 
 
 def make_ppo_update(networks: ActorCritic, static: PPOStatic) -> UpdateFn:
-    """``ppo_update(train_state, batch, key) -> (train_state, metrics)``.
+    """``ppo_update(train_state, batch, key, weight=None) -> (train_state, metrics)``.
 
     ``batch`` is a ``[T, B]`` :class:`Transition` with ``B * T == static.batch_size``. Advantages come from GAE
     with the train state's γ, λ and reward scale; ``update_epochs`` passes over the batch follow, each in
     ``num_minibatches`` shuffled minibatches. Observations are normalised with ``train_state.obs_stats`` (the
-    statistics the rollout acted with, so the first ratio is exactly 1). Only ``params``, ``opt_state`` and
-    ``iteration`` change. ``metrics`` holds ``[]`` means over all minibatch steps.
+    statistics the rollout acted with, so the first ratio is exactly 1). ``weight`` ``[T, B]`` weighs each
+    transition in the loss means (default 1). Only ``params``, ``opt_state`` and ``iteration`` change. ``metrics``
+    holds ``[]`` means over all minibatch steps.
     """
     grad_fn = jax.grad(make_loss(networks, static), has_aux=True)
 
-    def ppo_update(state: PPOState, batch: Transition, key: jax.Array) -> tuple[PPOState, dict]:
+    def ppo_update(
+        state: PPOState, batch: Transition, key: jax.Array, weight: jax.Array | None = None
+    ) -> tuple[PPOState, dict]:
         hyper = state.hyper
-        samples = rollout_samples(batch, hyper)
+        samples = rollout_samples(batch, hyper, weight)
         optimizer = make_optimizer(hyper)
         step_size = learning_rate(static, state)
 

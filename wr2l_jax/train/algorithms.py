@@ -28,10 +28,12 @@ from wr2l_jax.baselines import (
     ActionRobustConfig,
     DDPGConfig,
     RARLConfig,
+    TrajectoryCVaRConfig,
     TRPOConfig,
     make_action_robust,
     make_ddpg,
     make_rarl,
+    make_trajectory_cvar,
     make_trpo,
 )
 from wr2l_jax.train.randomization import Systems, worst_fraction
@@ -149,6 +151,14 @@ for _entry in (
         _epopt,
         per_episode_systems=True,
         description="EPOpt: episodes under the worst-scoring fraction of random systems",
+    ),
+    Algorithm(
+        "epopt-traj",
+        _domain_randomization,
+        per_episode_systems=True,
+        learner=make_trajectory_cvar,
+        learner_config=TrajectoryCVaRConfig,
+        description="EPOpt's trajectory-level CVaR: whole episodes under random systems, PPO on the worst fraction",
     ),
     Algorithm(
         "trpo",

@@ -14,7 +14,14 @@ from typing import Any
 
 from wr2l_jax import config_paths
 from wr2l_jax.adversary import PERTURBATIONS
-from wr2l_jax.baselines.config import LEARNER_PARTS, RARLConfig, TRPOConfig, TRPOHyper, TRPOStatic
+from wr2l_jax.baselines.config import (
+    LEARNER_PARTS,
+    RARLConfig,
+    TrajectoryCVaRConfig,
+    TRPOConfig,
+    TRPOHyper,
+    TRPOStatic,
+)
 from wr2l_jax.baselines.presets import default_config as baseline_default
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
@@ -270,12 +277,20 @@ def learner_steps_per_iteration(learner) -> int:
     return static.steps_per_iteration if hasattr(static, "steps_per_iteration") else static.batch_size
 
 
-def _on_ppo_shapes(learner, ppo: PPOConfig):
-    """A TRPO or RARL config (both built on PPO's networks and rollouts) on ``ppo``'s rollout, network and
+def _on_ppo_shapes(learner, ppo: PPOConfig, budget: int):
+    """A TRPO, RARL or trajectory-EPOpt config (all built on PPO's networks and rollouts) on ``ppo``'s network and
     update shapes and PPO hyper-parameters, keeping only what is its own (TRPO's trust region, RARL's forces and
-    alternation): the two compare with PPO at the same batch. Others are returned as they are."""
+    alternation, EPOpt's whole-episode rollouts: as many worlds as spend ``budget`` env steps in one iteration):
+    they compare with PPO at the same batch or budget. Others are returned as they are."""
     if isinstance(learner, RARLConfig):
         return dataclasses.replace(learner, static=ppo.static, hyper=ppo.hyper)
+    if isinstance(learner, TrajectoryCVaRConfig):  # whole episodes: the rollout reaches the episode limit
+        steps, split = learner.static.num_steps, ppo.static.num_minibatches
+        multiple = split // math.gcd(split, steps)  # worlds in steps of this keep the batch divisible
+        worlds = max(multiple, multiple * round(budget / steps / multiple))  # one iteration per outer iteration
+        return dataclasses.replace(
+            learner, static=dataclasses.replace(ppo.static, num_envs=worlds, num_steps=steps), hyper=ppo.hyper
+        )
     if not isinstance(learner, TRPOConfig):
         return learner
     own_static = {
@@ -301,7 +316,7 @@ def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
     if wanted is None:
         return {}
     env = base.env if base.env != "cartpole_discrete" else "cartpole"
-    learner = _on_ppo_shapes(baseline_default(algo, env), base.ppo)
+    learner = _on_ppo_shapes(baseline_default(algo, env), base.ppo, base.env_steps_per_outer)
     per_outer = max(1, round(base.env_steps_per_outer / learner_steps_per_iteration(learner)))
     static = dataclasses.replace(learner.static, num_iterations=per_outer * base.outer_iterations)
     return {"learner": dataclasses.replace(learner, static=static), "ppo_iterations": per_outer}

@@ -18,13 +18,13 @@ ends, so no episode (and no GAE bootstrap) spans two systems: :class:`Randomized
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from wr2l_jax.baselines.epopt import num_selected
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import Parameterization
@@ -45,11 +45,6 @@ def sample_systems(
     else:
         xs = 0.5 * half_width * jax.random.truncated_normal(key, -2.0, 2.0, shape)
     return coords.clip(xs)
-
-
-def num_selected(fraction: float, candidates: int) -> int:
-    """How many of ``candidates`` systems the worst ``fraction`` is: ``ceil(fraction · candidates)``, at least 1."""
-    return max(1, math.ceil(fraction * candidates - 1e-9))
 
 
 def worst_fraction(scores: jax.Array, fraction: float) -> jax.Array:

@@ -1,0 +1,78 @@
+"""EPOpt's trajectory-level CVaR (Rajeswaran et al. 2017) on PPO's machinery (``algo="epopt-traj"``).
+
+Each iteration restarts every world (so each draws a fresh system from the source distribution, through
+:class:`~wr2l_jax.train.randomization.RandomizedTask`), plays one rollout long enough for every first episode to
+end, and updates PPO on the transitions of the worst ``ceil(ε · B)`` of those first episodes alone (weight 1;
+every other transition weight 0 in the loss means, :mod:`wr2l_jax.ppo.losses`). That is published EPOpt's
+"sample N trajectories, keep the worst ε-fraction, update on them", with PPO in place of TRPO. The
+system-level variant (``algo="epopt"``) selects systems instead, each scored by whole episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from wr2l_jax.baselines.config import TrajectoryCVaRConfig
+from wr2l_jax.envs.base import Task
+from wr2l_jax.ppo.rollout import Transition
+from wr2l_jax.ppo.state import PPOState
+from wr2l_jax.ppo.train import PPO, make_ppo
+
+
+def num_selected(fraction: float, candidates: int) -> int:
+    """How many of ``candidates`` the worst ``fraction`` is: ``ceil(fraction · candidates)``, at least 1."""
+    return max(1, math.ceil(fraction * candidates - 1e-9))
+
+
+def first_episodes(batch: Transition) -> jax.Array:
+    """``[T, B]`` 1.0 on each world's first episode of the rollout (up to and including its first ``done``; the
+    whole rollout where no episode ended)."""
+    steps = jnp.arange(batch.done.shape[0])[:, None]
+    ended = jnp.any(batch.done > 0, axis=0)
+    last = jnp.where(ended, jnp.argmax(batch.done > 0, axis=0), batch.done.shape[0] - 1)
+    return (steps <= last[None, :]).astype(batch.reward.dtype)
+
+
+def worst_trajectory_weights(batch: Transition, fraction: float) -> jax.Array:
+    """``[T, B]`` the weights of an EPOpt update: 1 on the first episodes of the ``ceil(fraction · B)`` worlds whose
+    first-episode return is lowest, 0 elsewhere."""
+    first = first_episodes(batch)
+    returns = jnp.sum(batch.reward * first, axis=0)  # [B]
+    _, worst = jax.lax.top_k(-returns, num_selected(fraction, returns.shape[0]))
+    chosen = jnp.zeros_like(returns).at[worst].set(1.0)
+    return first * chosen[None, :]
+
+
+@dataclasses.dataclass(frozen=True)
+class TrajectoryCVaR(PPO):
+    """PPO whose every rollout starts fresh episodes and whose update sees only the worst trajectories."""
+
+    config: TrajectoryCVaRConfig
+
+    def collect(self, state: PPOState, model: Any, key: jax.Array) -> tuple[PPOState, Transition, dict]:
+        """Every world restarts (a new system each) before the rollout, so each contributes one whole episode."""
+        k_reset, k_rollout = jax.random.split(key)
+        return super().collect(self.reset_worlds(state, model, k_reset), model, k_rollout)
+
+
+def make_trajectory_cvar(config: TrajectoryCVaRConfig, task: Task, model_axes: Any = None) -> TrajectoryCVaR:
+    """The learner of ``config`` on ``task`` (a :class:`~wr2l_jax.train.randomization.RandomizedTask` draws the
+    systems); ``config.static.num_steps`` must be at least ``task.max_steps``."""
+    if config.static.num_steps < task.max_steps:
+        raise ValueError(
+            f"num_steps = {config.static.num_steps} is shorter than the task's episodes ({task.max_steps} steps); "
+            f"allowed: num_steps >= {task.max_steps}, so that every trajectory EPOpt ranks is whole"
+        )
+    ppo = make_ppo(config, task, model_axes)
+    weighted = ppo.update
+
+    def update(state: PPOState, batch: Transition, key: jax.Array):
+        return weighted(state, batch, key, worst_trajectory_weights(batch, config.fraction))
+
+    fields = {f.name: getattr(ppo, f.name) for f in dataclasses.fields(ppo)}
+    return TrajectoryCVaR(**{**fields, "config": config, "update": update})
