@@ -62,4 +62,6 @@ def test_config_json_round_trips_for_every_algorithm(algo):
     if ALGORITHMS[algo].learner_config is not None:  # a baseline's own learner, at the PPO budget
         ppo = preset("hopper", "smoke", algo="ppo")
         assert isinstance(config.learner, ALGORITHMS[algo].learner_config)
-        assert abs(config.env_steps_per_outer - ppo.env_steps_per_outer) <= 0.5 * ppo.env_steps_per_outer
+        # Budgets round to the nearest whole unit of an iteration: for EPOpt's whole episodes, a batch of them.
+        unit = config.learner.static.num_steps if algo == "epopt-traj" else ppo.env_steps_per_outer
+        assert abs(config.env_steps_per_outer - ppo.env_steps_per_outer) <= 0.5 * max(unit, ppo.env_steps_per_outer)

@@ -210,10 +210,10 @@ def test_cli_sweep_writes_json_csv_and_plot(runs, tmp_path):
     assert os.path.getsize(os.path.join(out, "eval.png")) > 0
     # The JSON's numbers are the loaded deterministic policy's returns.
     run = load_run(runs[0])
-    systems = sweep_systems(run.ppo.task, [Sweep("pole.length", 0.3, 3.0, 4)])
+    systems = sweep_systems(run.task, [Sweep("pole.length", 0.3, 3.0, 4)])
     direct = evaluate(
         run.policy_fn(),
-        run.ppo.task,
+        run.task,
         systems.parameterization,
         systems.phis,
         jax.random.PRNGKey(0),

@@ -56,7 +56,7 @@ def _random_obs(n: int, size: int, seed: int = 0) -> np.ndarray:
 
 def test_exported_policy_acts_as_the_jax_policy(run, exported):
     policy = NumpyPolicy.load(exported)
-    obs = _random_obs(256, run.ppo.task.obs_size)
+    obs = _random_obs(256, run.task.obs_size)
     expected = np.asarray(run.policy_fn()(jnp.asarray(obs), jax.random.PRNGKey(0)))
     np.testing.assert_allclose(policy(obs), expected, rtol=1e-5, atol=1e-6)
     assert np.any(np.abs(expected) == 1.0) and np.any(np.abs(expected) < 1.0)  # clipped and unclipped actions
@@ -126,9 +126,9 @@ for cls in (NumpyPolicy, standalone.NumpyPolicy):
 @pytest.mark.parametrize("phi", [{}, {"pole.length": 0.5, "cart.mass": 2.0}])
 def test_gymnasium_returns_equal_the_jax_returns(run, exported, phi):
     """CartPole-v1 under the same φ: the mean returns agree within 3 standard errors of the episode noise."""
-    policy, model = NumpyPolicy.load(exported), model_with(run.ppo.task, phi)
-    jax_episodes = mjx_episodes(run.ppo.task, run.policy_fn(), model, EPISODES, seed=0)
-    gym = gym_episodes(run.ppo.task, policy, model, EPISODES, seed=0)
+    policy, model = NumpyPolicy.load(exported), model_with(run.task, phi)
+    jax_episodes = mjx_episodes(run.task, run.policy_fn(), model, EPISODES, seed=0)
+    gym = gym_episodes(run.task, policy, model, EPISODES, seed=0)
     assert gym.returns.std() > 0 and jax_episodes.returns.std() > 0  # noise to be judged against
     np.testing.assert_array_equal(gym.returns, gym.lengths)  # 1 per step, the terminating one included
     error = np.sqrt((gym.returns.var(ddof=1) + jax_episodes.returns.var(ddof=1)) / EPISODES)

@@ -114,18 +114,23 @@ def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path):
         assert [json.loads(line)["outer"] for line in f] == list(range(1, 7))
 
 
-def test_hopper_smoke_run_checkpoints_and_restores(tmp_path):
-    """An MJX task end to end through the host loop: its state has zero-size leaves (``act``) that a
-    checkpoint must survive."""
-    config = preset("hopper", "smoke", outer_iterations=1, chunk=1)
-    summary = train_run(config, str(tmp_path / "hopper"), progress=False)
+def test_mjx_smoke_run_checkpoints_and_restores(tmp_path):
+    """An MJX task (the pendulum: the smallest MJX program) end to end through the host loop: its state has
+    zero-size leaves (``act``) that a checkpoint must survive."""
+    config = preset("inverted_pendulum", "smoke", outer_iterations=1, chunk=1)
+    summary = train_run(config, str(tmp_path / "pendulum"), progress=False)
     assert np.isfinite(summary["return_nominal"]) and summary["outer_iterations"] == 1
-    assert set(summary["worst_case_phi"]) == {"torso.density", "ground.friction"}
+    assert set(summary["worst_case_phi"]) == set(summary["phi0"]) == set(config.parameterization().names)
     assert summary["wasserstein_model"] <= config.wr2l.epsilon * (1 + 1e-4) + 1e-7
-    assert summary["phi0"] == {"torso.density": 1750.0, "ground.friction": 2.0}  # the paper's φ0
     trainer = make_train(config)
-    restored = _final_state(str(tmp_path / "hopper"), trainer)
+    restored = _final_state(str(tmp_path / "pendulum"), trainer)
     assert int(restored.outer) == 1 and restored.ppo.rollout.env.physics.act.size == 0
+
+
+def test_hopper_preset_starts_at_the_papers_reference():
+    config = preset("hopper", "smoke")
+    assert dict(config.phi0) == {"torso.density": 1750.0}  # the paper's; the other parameters at the model's
+    assert config.parameterization().names == ("torso.density", "ground.friction")
 
 
 @pytest.mark.parametrize(
@@ -204,9 +209,9 @@ def test_a_dr_world_keeps_its_system_until_its_episode_ends():
     assert np.isnan(metrics["return_worst"]).all() and "adversary_env_steps" not in metrics
 
 
-def test_domain_randomisation_trains_on_mjx_hopper():
-    """``algo="dr"`` on hopper (MJX): Phase I skipped, φ stays at φ0, every world under its own torso density."""
-    config = preset("hopper", "smoke", algo="dr", outer_iterations=1, chunk=1)
+def test_domain_randomisation_trains_on_an_mjx_task():
+    """``algo="dr"`` on the pendulum (MJX): Phase I skipped, φ stays at φ0, every world under its own pole length."""
+    config = preset("inverted_pendulum", "smoke", algo="dr", outer_iterations=1, chunk=1)
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     state, metrics = jax.jit(trainer.train_chunk)(state)
@@ -214,7 +219,7 @@ def test_domain_randomisation_trains_on_mjx_hopper():
     np.testing.assert_array_equal(state.x, 0.0)
     assert np.isfinite(metrics["return_nominal"]).all() and np.isfinite(metrics["policy_loss"]).all()
     xs = np.asarray(state.ppo.rollout.env.physics.x)
-    assert xs.shape == (config.ppo.static.num_envs, 2) and np.ptp(xs[:, 0]) > 0
+    assert xs.shape == (config.ppo.static.num_envs, 1) and np.ptp(xs[:, 0]) > 0
 
 
 def test_worst_fraction_picks_the_lowest_scores():
@@ -230,8 +235,10 @@ def test_source_distributions_stay_inside_the_box_and_the_physical_bounds(distri
     low, high = np.asarray(trainer.coords.x_low), np.asarray(trainer.coords.x_high)
     assert np.all(xs >= np.maximum(-2.0, low) - 1e-6) and np.all(xs <= np.minimum(2.0, high) + 1e-6)
     assert xs[:, 0].min() == pytest.approx(low[0])  # pole length 0.05 m: the box reaches past it, so it is clipped
-    spread = np.std(xs[:, 1])  # cart mass: not clipped; uniform on ±2 has std 2/√3, N(0, 1) cut at ±2σ 0.88
-    assert spread == pytest.approx(2 / np.sqrt(3) if distribution == "uniform" else 0.880, rel=0.05)
+    # Inside both bounds (x ≥ −0.95) nothing is clipped: uniform on ±r has std r/√3, N(0, (r/2)²) cut at ±r 0.44·r.
+    inner = np.asarray(sample_systems(jax.random.PRNGKey(1), 4096, trainer.coords, 0.9, distribution))
+    expected = 0.9 / np.sqrt(3) if distribution == "uniform" else 0.880 * 0.9 / 2
+    np.testing.assert_allclose(np.std(inner, axis=0), expected, rtol=0.05)
 
 
 def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():

@@ -84,8 +84,9 @@ def test_gaussian_closed_form_special_cases():
 def test_stochastic_w_tracks_the_deterministic_one(cartpole, method):
     task, params, coords, bucket, w = cartpole
     small = jax.tree.map(lambda leaf: leaf[:32], bucket)
+    # Raw states: the successors move ~0.04 at x below, so the noise is set beside that, not beside 1.
     noisy = W.stochastic_wasserstein_objective(
-        task, params, coords, small, jax.random.PRNGKey(3), noise_std=0.05, num_samples=64, method=method
+        task, params, coords, small, jax.random.PRNGKey(3), noise_std=0.005, num_samples=64, method=method
     )
     deterministic = W.wasserstein_objective(task, params, coords, small)
     x = jnp.array([0.3, -0.3])
@@ -103,20 +104,22 @@ def test_stochastic_w_rejects_bad_options(cartpole):
         )
 
 
-def test_zero_order_h0_matches_autodiff_on_inverted_pendulum():
-    """The same cross-check through MJX (pole length, 1-D); ~2 minutes of CPU compile, so a tiny bucket."""
+def test_gauss_newton_h0_matches_the_second_difference_of_w_on_inverted_pendulum():
+    """The exact H0 through MJX (pole length, 1-D) against W's central second difference: W is smooth and
+    O(h²)-close to its quadratic model, so at h = 0.02 the two agree to a fraction of a percent."""
     task = make("inverted_pendulum")
     params = task.parameters("1d")
     coords = Coords.from_parameterization(params)
-    bucket = W.collect_bucket(task, task.base_model, jax.random.PRNGKey(0), num_envs=2, num_steps=4)
-    w = W.wasserstein_objective(task, params, coords, bucket)
-    exact = W.gauss_newton_hessian(task, params, coords, bucket)
-    estimate = jax.jit(lambda k: smoothed_hessian(w, jnp.zeros(1), k, sigma=0.05, num_samples=4096))(
-        jax.random.PRNGKey(1)
+    bucket = jax.jit(lambda k: W.collect_bucket(task, task.base_model, k, num_envs=2, num_steps=4))(
+        jax.random.PRNGKey(0)
     )
-    # In 1-D the estimator's relative spread is √18.5 / √n ≈ 7 % at n = 4,096: 20 % is three standard deviations.
+    w = W.wasserstein_objective(task, params, coords, bucket)
+    h = 0.02
+    w_minus, w_zero, w_plus = jax.jit(jax.vmap(w))(jnp.array([[-h], [0.0], [h]]))
+    second_difference = (w_plus + w_minus - 2.0 * w_zero) / h**2
+    exact = jax.jit(lambda b: W.gauss_newton_hessian(task, params, coords, b))(bucket)
     assert float(exact[0, 0]) > 0
-    np.testing.assert_allclose(estimate, exact, rtol=0.2)
+    np.testing.assert_allclose(float(exact[0, 0]), float(second_difference), rtol=0.01)
 
 
 def _quadratic_residuals(d=21, batch=64, n=5, condition=30.0, seed=0):

@@ -19,7 +19,7 @@ from wr2l_jax.ppo.numpy_export import numpy_policy
 
 def run_policy(run: LoadedRun) -> NumpyPolicy:
     """The run's deterministic policy in numpy, its metadata naming the task, Gymnasium id, φ0 and solver profile."""
-    task = run.ppo.task
+    task = run.task
     meta = {
         **run_meta(run),
         "task": task.name,

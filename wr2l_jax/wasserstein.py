@@ -174,7 +174,8 @@ def stochastic_wasserstein_objective(
     num_samples: int,
     method: str = "empirical",
 ) -> Callable[[jax.Array], jax.Array]:
-    """``W(x) -> []`` for stochastic dynamics ``P_x(·|s,a) = N(successor_x(s,a), noise_std² I)`` in scaled units.
+    """``W(x) -> []`` for stochastic dynamics ``P_x(·|s,a) = N(successor_x(s,a), noise_std² I)`` in the bucket's state
+    units (raw, or per-dimension scaled: :func:`collect_bucket`'s ``state_scale``).
 
     Each bucket pair draws ``num_samples`` successors under ``x`` and, independently, under the reference; the
     noise is drawn once from ``key`` (common random numbers), so W is a deterministic function of ``x``.

@@ -83,7 +83,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     profile = f", solver profile {policy.meta['profile']}" if policy.meta["profile"] else ""
     print(f"{run.label} on {run.config.env}, phi: {shown}{profile}, {args.episodes} episodes, seed {args.seed}")
     print(f"{'simulator':<24}{'mean':>10}{'std':>9}{'min':>9}{'max':>9}{'mean length':>13}")
-    task = run.ppo.task
+    task = run.task
     model = model_with(task, values)
     label = "MJX" if policy.meta["profile"] else "JAX"  # the cart-poles are plain JAX, with no solver profile
     mjx = mjx_episodes(task, run.policy_fn(), model, args.episodes, args.seed)

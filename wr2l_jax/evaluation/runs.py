@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 import jax
 from jax.sharding import Mesh
 
+from wr2l_jax.envs.base import Task
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
 from wr2l_jax.evaluation.systems import TestSystems
 from wr2l_jax.ppo.state import PPOState
@@ -26,10 +27,14 @@ from wr2l_jax.train.trainer import make_train
 
 @dataclasses.dataclass(frozen=True)
 class LoadedRun:
-    """One run: its config, PPO (networks), restored PPO state and a label for plots (``algo ε seed``)."""
+    """One run: its config, task, PPO (networks), restored PPO state and a label for plots (``algo ε seed``).
+
+    ``task`` is the plain task test systems are written into; ``ppo.task`` may be the training-time wrapper that
+    draws a system per episode (DR, EPOpt)."""
 
     path: str
     config: TrainConfig
+    task: Task
     ppo: PPO
     state: PPOState
     label: str
@@ -87,7 +92,9 @@ def load_run(path: str) -> LoadedRun:
     # An abstract template (shapes only): building a real TrainerState would estimate H0 for nothing.
     template = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
     state: Any = restore_checkpoint(path, template)
-    return LoadedRun(path=path, config=config, ppo=trainer.ppo, state=state.ppo, label=run_label(config))
+    return LoadedRun(
+        path=path, config=config, task=trainer.task, ppo=trainer.ppo, state=state.ppo, label=run_label(config)
+    )
 
 
 class RunEvaluation(NamedTuple):
@@ -153,11 +160,11 @@ def evaluate_runs(
     evaluators: dict[tuple, Evaluator] = {}
     out = []
     for run in runs:
-        systems = build(run.ppo.task, run.phi0)
+        systems = build(run.task, run.phi0)
         cache_key = (run.config.profile, type(run.ppo).__name__, run.ppo.config.static, systems.parameterization.names)
         if cache_key not in evaluators:
             evaluators[cache_key] = Evaluator(
-                run.ppo.task, systems.parameterization, deterministic_act(run.ppo), episodes, max_steps, mesh
+                run.task, systems.parameterization, deterministic_act(run.ppo), episodes, max_steps, mesh
             )
         result = evaluators[cache_key](
             run.state, systems.phis, systems.reference, key, chunk_size=chunk_size, progress=progress, desc=run.label
