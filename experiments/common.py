@@ -102,6 +102,12 @@ def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
         help="a config field of every run by dotted path, e.g. --set outer_iterations=24 (a smaller budget); the "
         "run directories' names carry it",
     )
+    p.add_argument(
+        "--as-they-stand",
+        action="store_true",
+        help="train nothing: evaluate every started run at its latest checkpoint (the notes name how far each "
+        "group trained); a group with an unstarted run is left out",
+    )
     return p
 
 
@@ -115,6 +121,7 @@ class Setup:
     baselines: tuple[str, ...] = DEFAULT_BASELINES
     train_algos: tuple[str, ...] | None = None  # None: any algorithm may train
     overrides: tuple[tuple[str, str], ...] = ()
+    as_they_stand: bool = False
 
 
 def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
@@ -140,6 +147,7 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
         tuple(args.baselines),
         None if algos is None else tuple(algos),
         overrides,
+        bool(getattr(args, "as_they_stand", False)),
     )
 
 
@@ -169,6 +177,13 @@ def ensure_runs(
         for seed in seeds
     }
     paths = {k: run_path(s, c) for k, c in configs.items()}
+    if s.as_they_stand:
+        return {
+            eps: None
+            if any(latest_step(paths[(eps, seed)]) is None for seed in seeds)
+            else [paths[(eps, seed)] for seed in seeds]
+            for eps in epsilons
+        }
     missing = [k for k, p in paths.items() if not os.path.exists(os.path.join(p, "summary.json"))]
     if missing and s.train_algos is not None and algo not in s.train_algos:
         print(f"{algo}: {len(missing)} run(s) missing and not trained in this call (--algos)", file=sys.stderr)
@@ -186,6 +201,25 @@ def ensure_runs(
         )
         train_runs([configs[k] for k in group], [paths[k] for k in group], resume=resume)
     return {eps: [paths[(eps, seed)] for seed in seeds] for eps in epsilons}
+
+
+def latest_step(path: str) -> int | None:
+    """The outer iteration of the run directory's latest checkpoint, or None before its first."""
+    checkpoints = os.path.join(path, "checkpoints")
+    steps = [int(d) for d in os.listdir(checkpoints) if d.isdigit()] if os.path.isdir(checkpoints) else []
+    return max(steps, default=None)
+
+
+def progress_note(groups: dict[str, Sequence[str]]) -> str:
+    """A sentence naming, per group, the outer iterations its runs reached of their budget (runs evaluated as
+    they stand)."""
+    parts = []
+    for label, paths in groups.items():
+        with open(os.path.join(paths[0], "config.json")) as f:
+            budget = json.load(f)["outer_iterations"]
+        reached = sorted({latest_step(p) for p in paths})
+        parts.append(f"{label} {'/'.join(map(str, reached))} of {budget}")
+    return " Runs evaluated as they stand, at their latest checkpoint (outer iterations): " + "; ".join(parts) + "."
 
 
 def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
@@ -206,7 +240,8 @@ def _evaluation_cache(path: str, systems, s: Setup, seed: int) -> str:
     """Where a run's returns on ``systems`` (with this episode count, step cap and key) are kept: a small
     ``.npz`` in the run directory, so a figure can be assembled from runs whose checkpoints stayed elsewhere."""
     digest = hashlib.sha1(np.ascontiguousarray(systems.phis, np.float64).tobytes())
-    digest.update(repr((systems.parameterization.names, s.size.episodes, s.size.max_steps, seed)).encode())
+    step = latest_step(path)  # a run trained further is evaluated again
+    digest.update(repr((systems.parameterization.names, s.size.episodes, s.size.max_steps, seed, step)).encode())
     return os.path.join(path, "evaluations", f"{digest.hexdigest()[:16]}.npz")
 
 

@@ -16,11 +16,13 @@ from __future__ import annotations
 import os
 
 from common import (
+    available,
     baseline_groups,
     ensure_runs,
     evaluate_and_plot,
     overrides_note,
     parser,
+    progress_note,
     setup,
     table_rows,
     wr2l_label,
@@ -62,6 +64,8 @@ def main() -> None:
         f"Mean ± std over seeds. Plot: `{png}`."
     )
     notes += overrides_note(s)
+    if s.as_they_stand:
+        notes += progress_note(available(groups))
     write_markdown(
         os.path.join(s.out, f"fig2_{env}.md"),
         "Fig. 2: pole length",

@@ -26,7 +26,12 @@ def outputs(tmp_path_factory):
     out = tmp_path_factory.mktemp("sharded")
     flags = f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4".strip()
     env = {**os.environ, "XLA_FLAGS": flags, "JAX_PLATFORMS": "cpu"}
-    proc = subprocess.run([sys.executable, WORKER, str(out)], env=env, capture_output=True, text=True, timeout=600)
+    # Four devices' collectives rendezvous on pool threads: the worker gets every core back (conftest pins this one).
+    cores = os.environ.get("WR2L_TEST_CORES")
+    every_core = None if cores is None else (lambda: os.sched_setaffinity(0, {int(c) for c in cores.split(",")}))
+    proc = subprocess.run(
+        [sys.executable, WORKER, str(out)], env=env, capture_output=True, text=True, timeout=600, preexec_fn=every_core
+    )
     assert proc.returncode == 0, proc.stderr[-4000:]
     with open(out / "report.json") as f:
         report = json.load(f)

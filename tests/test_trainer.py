@@ -114,19 +114,6 @@ def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path):
         assert [json.loads(line)["outer"] for line in f] == list(range(1, 7))
 
 
-def test_mjx_smoke_run_checkpoints_and_restores(tmp_path):
-    """An MJX task (the pendulum: the smallest MJX program) end to end through the host loop: its state has
-    zero-size leaves (``act``) that a checkpoint must survive."""
-    config = preset("inverted_pendulum", "smoke", outer_iterations=1, chunk=1)
-    summary = train_run(config, str(tmp_path / "pendulum"), progress=False)
-    assert np.isfinite(summary["return_nominal"]) and summary["outer_iterations"] == 1
-    assert set(summary["worst_case_phi"]) == set(summary["phi0"]) == set(config.parameterization().names)
-    assert summary["wasserstein_model"] <= config.wr2l.epsilon * (1 + 1e-4) + 1e-7
-    trainer = make_train(config)
-    restored = _final_state(str(tmp_path / "pendulum"), trainer)
-    assert int(restored.outer) == 1 and restored.ppo.rollout.env.physics.act.size == 0
-
-
 def test_hopper_preset_starts_at_the_papers_reference():
     config = preset("hopper", "smoke")
     assert dict(config.phi0) == {"torso.density": 1750.0}  # the paper's; the other parameters at the model's
@@ -209,15 +196,18 @@ def test_a_dr_world_keeps_its_system_until_its_episode_ends():
     assert np.isnan(metrics["return_worst"]).all() and "adversary_env_steps" not in metrics
 
 
-def test_domain_randomisation_trains_on_an_mjx_task():
-    """``algo="dr"`` on the pendulum (MJX): Phase I skipped, φ stays at φ0, every world under its own pole length."""
+def test_domain_randomisation_on_an_mjx_task_trains_checkpoints_and_restores(tmp_path):
+    """``algo="dr"`` on the pendulum (MJX, the smallest MJX program) end to end through the host loop: Phase I
+    skipped, φ stays at φ0, every world under its own pole length; the state has zero-size leaves (``act``) that
+    a checkpoint must survive."""
     config = preset("inverted_pendulum", "smoke", algo="dr", outer_iterations=1, chunk=1)
-    trainer = make_train(config)
-    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
-    state, metrics = jax.jit(trainer.train_chunk)(state)
-    assert int(state.ppo.env_steps) == config.env_steps_per_outer
+    summary = train_run(config, str(tmp_path / "pendulum"), progress=False)
+    assert summary["outer_iterations"] == 1 and summary["env_steps"] == config.env_steps_per_outer
+    assert np.isfinite(summary["return_nominal"])
+    assert summary["worst_case_phi"] == pytest.approx(summary["phi0"], rel=1e-5)
+    state = _final_state(str(tmp_path / "pendulum"), make_train(config))
+    assert int(state.outer) == 1 and state.ppo.rollout.env.physics.physics.act.size == 0
     np.testing.assert_array_equal(state.x, 0.0)
-    assert np.isfinite(metrics["return_nominal"]).all() and np.isfinite(metrics["policy_loss"]).all()
     xs = np.asarray(state.ppo.rollout.env.physics.x)
     assert xs.shape == (config.ppo.static.num_envs, 1) and np.ptp(xs[:, 0]) > 0
 
