@@ -9,7 +9,8 @@ perturbations at σ = ``--sigma``, made positive definite as the trainer does), 
 separately). Reported: both spectra, the relative Frobenius difference, how many eigenvalues the floor raised, and
 what the estimated ball means under the exact H0: on the boundary ``½ xᵀH_zo x = ε`` the exact W ranges over
 ``ε · [λ_min, λ_max]`` of ``H_zo^{-½} H_gn H_zo^{-½}`` (1 is the intended ball). ``eps_25`` is the ε whose ball
-reaches ±25 % of the set's first parameter alone (``½ · H_gn[0, 0] · 0.25²``), the calibration the presets use.
+reaches ±25 % of the set's first parameter alone (``½ · H_gn[0, 0] · 0.25²``), a reach-based calibration (the
+presets do not use it yet).
 Writes ``h0_compare.json`` and ``h0_compare.md``.
 """
 

@@ -324,7 +324,8 @@ def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
 
 # Paper references: hopper and walker2d are trained around a torso density of 1750 (Figs. 3, 4).
 _PAPER_PHI0 = {"hopper": {"torso.density": 1750.0}, "walker2d": {"torso.density": 1750.0}}
-# ε of the paper's 2D experiments (Fig. 4, middle column), in its units; ours are per normalised coordinates.
+# ε of the paper's 2D experiments (Fig. 4, middle column), in its units: W on raw successor states (state_scale
+# "raw"), which does not depend on how φ is coordinatised.
 _PAPER_EPSILON = {"hopper": 0.003, "walker2d": 0.1, "halfcheetah": 0.005}
 _PAPER_PARAMS = {"inverted_pendulum": "1d", "cartpole": "1d", "cartpole_discrete": "1d"}
 
