@@ -79,7 +79,7 @@ def _ppo_stage(task: str, max_train_s: int) -> Stage:
                 "{out}",
             ),
         ),
-        timeout_s=max_train_s + 200,
+        timeout_s=max_train_s + 300,  # walker2d: import, init and compiles took ~200 s on an H100
         what=f"PPO at φ0 on {task}, 3 seeds vmapped in one program, {max_train_s} s of training, curves",
     )
 

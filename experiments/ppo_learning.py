@@ -6,7 +6,7 @@
 For each task the GPU preset (``wr2l_jax.ppo.presets``) trains every seed at once (``vmap`` over keys: one
 compile, one program) in chunks of PPO iterations; after each chunk every seed's deterministic policy is
 evaluated on 16 whole episodes at φ0. A task stops at its env-step ``--budget`` or once its training wall-clock
-passes ``--max-train-s`` (checked between chunks), whichever comes first. Writes ``ppo_learning.json`` (rewritten
+would pass ``--max-train-s`` before its next chunk ends, whichever comes first. Writes ``ppo_learning.json`` (rewritten
 after every chunk, so a run cut off keeps what it finished) and one ``ppo_<task>.png`` per task.
 """
 
@@ -70,7 +70,8 @@ def learn(
         t0 = time.perf_counter()
         state, _ = run(state, jax.vmap(lambda k, c=c: jax.random.fold_in(k, c))(keys))
         jax.block_until_ready(state)
-        result["train_s"] += time.perf_counter() - t0
+        chunk_s = time.perf_counter() - t0
+        result["train_s"] += chunk_s
         eval_keys = jax.vmap(lambda k, c=c: jax.random.fold_in(k, 1000 + c))(keys)
         returns = np.asarray(evaluate(state, eval_keys))  # [S, episodes]
         steps = int(np.asarray(state.env_steps)[0])
@@ -90,7 +91,8 @@ def learn(
         )
         if on_chunk is not None:
             on_chunk(_finish(result, seeds))
-        if max_train_s is not None and result["train_s"] >= max_train_s and c < chunks - 1:
+        # Stop before a chunk that would end past the limit: the caller's wall-clock budget is set by it.
+        if max_train_s is not None and result["train_s"] + chunk_s > max_train_s and c < chunks - 1:
             result["stopped_by"] = f"max_train_s={max_train_s:g}"
             break
     return _finish(result, seeds)
@@ -139,7 +141,12 @@ def main() -> None:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--budget", type=int, default=20_000_000, help="env steps per seed")
     parser.add_argument("--chunks", type=int, default=10)
-    parser.add_argument("--max-train-s", type=float, default=None, help="stop a task once its training passes this")
+    parser.add_argument(
+        "--max-train-s",
+        type=float,
+        default=None,
+        help="stop a task before a chunk that would take its training past this many seconds",
+    )
     parser.add_argument("--profile", default="fast")
     parser.add_argument("--out", default=os.environ.get("OUT", "."))
     parser.add_argument(
