@@ -29,6 +29,7 @@ from common import (
     write_markdown,
 )
 
+from wr2l_jax.envs import make
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 
@@ -60,7 +61,8 @@ def main() -> None:
     )
     notes = (
         f"{env}, preset `{s.preset}`, pole length {sweep.low}–{sweep.high} m ({sweep.num} systems), "
-        f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+        f"{s.size.episodes} episodes of at most {min(s.size.max_steps, make(env).max_steps)} steps per system, "
+        "deterministic policies. "
         f"Mean ± std over seeds. Plot: `{png}`."
     )
     notes += overrides_note(s)

@@ -16,6 +16,7 @@ from wr2l_jax.adversary import (
     ball_metric,
     box_constrained_target,
     closed_form_target,
+    feasible_fraction,
     initial_state,
     phase_one,
     search_direction,
@@ -218,6 +219,48 @@ def test_degenerate_cases_are_finite():
     )
 
 
+def steep_w(x):
+    """A W whose quadratic model at 0 is ½‖x‖² (H0 = I) but which grows much faster away from 0."""
+    r2 = jnp.sum(x**2)
+    return 0.5 * r2 + 50.0 * r2**2
+
+
+def steep_w_root(epsilon):
+    """The radius r with ½r² + 50r⁴ = ε (a quadratic in r²)."""
+    return np.sqrt((-0.5 + np.sqrt(0.25 + 200.0 * epsilon)) / 100.0)
+
+
+def test_feasible_fraction_stops_at_the_measured_boundary():
+    epsilon, direction = 0.02, jnp.array([0.3, -0.4, 0.0])  # ‖p‖ = 0.5, beyond the true boundary (r* ≈ 0.136)
+    t = float(feasible_fraction(steep_w, jnp.zeros(3), direction, epsilon, max_halvings=12))
+    exact = steep_w_root(epsilon) / 0.5
+    assert exact - 2.0**-12 <= t <= exact  # the measured-feasible end of the last bracket
+    assert float(steep_w(t * direction)) <= epsilon
+    # A full step inside the ball is taken whole.
+    assert float(feasible_fraction(steep_w, jnp.zeros(3), 0.01 * direction, epsilon, max_halvings=12)) == 1.0
+    # A probe that comes back NaN (a simulation that blew up) counts as outside.
+    nan_beyond = lambda x: jnp.where(jnp.linalg.norm(x) > 0.1, jnp.nan, 0.0)
+    t_nan = float(feasible_fraction(nan_beyond, jnp.zeros(3), direction, epsilon, max_halvings=12))
+    assert 0.2 - 2.0**-12 <= t_nan <= 0.2
+
+
+def test_phase_one_held_to_the_measured_w_ends_on_the_true_boundary():
+    """J falls along −g without end; the model ball (H0 = I) reaches r = √(2ε) = 0.2, where the true W is 5ε. With
+    the measured W Phase I ends inside the true ball, on its boundary (J pushes it outwards)."""
+    epsilon, g = 0.02, jnp.array([1.0, 2.0, -2.0]) / 3.0
+    objective = lambda x, key: g @ x
+    config = AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=4)
+    ball = ball_for(jnp.eye(3))
+    model = phase_one(objective, ball, jnp.zeros(3), jax.random.PRNGKey(0), config)
+    assert float(steep_w(model.x)) > 4 * epsilon  # the premise: the model alone leaves the true ball
+    measured = jax.jit(phase_one, static_argnums=(0, 5))(
+        objective, ball, jnp.zeros(3), jax.random.PRNGKey(0), config, steep_w
+    )
+    assert 0.99 * epsilon <= float(steep_w(measured.x)) <= epsilon
+    np.testing.assert_allclose(jnp.linalg.norm(measured.x), steep_w_root(epsilon), rtol=3e-3)
+    assert float(g @ measured.x) < 0.0
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
@@ -230,6 +273,7 @@ def test_degenerate_cases_are_finite():
         (dict(epsilon=0.1, max_iterations=0), "max_iterations"),
         (dict(epsilon=0.1, num_step_sizes=0), "num_step_sizes"),
         (dict(epsilon=0.1, perturbation="sphere"), "perturbation"),
+        (dict(epsilon=0.1, max_halvings=0), "max_halvings"),
     ],
 )
 def test_bad_configs_raise(kwargs, match):

@@ -80,6 +80,23 @@ def test_fused_train_equals_chunks_and_vmaps_over_epsilon():
     np.testing.assert_allclose(metrics["phi_distance"][0], 0.0, atol=1e-6)  # ε = 0 pins φ at φ0
 
 
+def test_the_measured_w_holds_the_worst_case_in_the_ball_the_quadratic_model_alone_leaves():
+    """Cart-pole, pole length, ε = 0.1: the model ½xᵀH0x admits poles whose W measured on the bucket is many times
+    ε (W grows like 1/length²); held to the measured W, every outer iteration's worst case has W ≤ ε."""
+
+    def measured_w(constraint):
+        wr2l = dataclasses.replace(CARTPOLE.wr2l, epsilon=0.1, constraint=constraint)
+        trainer = make_train(dataclasses.replace(CARTPOLE, outer_iterations=2, chunk=1, wr2l=wr2l))
+        _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
+        return np.asarray(metrics["wasserstein_measured"]), np.asarray(metrics["phi_distance"])
+
+    model_w, _ = measured_w("model")
+    assert model_w.max() > 2 * 0.1  # the premise: the model alone leaves the ball
+    held_w, moved = measured_w("measured")
+    assert np.all(held_w <= 0.1 * (1 + 1e-4)), held_w
+    assert np.all(moved > 0.0)  # it still moves: the constraint shortens steps, it does not pin φ0
+
+
 _KILLER = textwrap.dedent(
     """
     import os, signal, sys

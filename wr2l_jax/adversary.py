@@ -12,6 +12,11 @@ target both lie in the (convex) feasible set, every iterate does too. Everything
 (:mod:`wr2l_jax.coords`): x0 = 0 is the reference simulator, and σ, ε, H0 and the gradients are all per relative
 change of φ.
 
+The quadratic model is exact only near x0: W (a mean of squared successor differences) can grow far faster than
+½xᵀH0x away from it (a short pole's dynamics scale like 1/length). Given the measured W (``wasserstein``), each
+step is also held to the true ball: the direction is shortened to the largest fraction t ∈ [0, 1] with
+W(x + t·p) ≤ ε (:func:`feasible_fraction`, bisection on one bucket simulation per probe) before the line search.
+
 The trainer calls :func:`phase_one` (a ``lax.while_loop``) or :func:`adversary_step` inside ``jit``, with
 ``J(x, key) -> []`` closed over the current policy (see :func:`wr2l_jax.episodes.return_objective`).
 """
@@ -35,6 +40,7 @@ from wr2l_jax.estimators import (
 from wr2l_jax.sharding import shard_batch
 
 Objective = Callable[[jax.Array, jax.Array], jax.Array]  # J(x [d], episode key) -> [] mean return
+Constraint = Callable[[jax.Array], jax.Array]  # W(x [d]) -> [] the measured Wasserstein distance to x0
 PERTURBATIONS = ("isotropic", "ball")
 
 
@@ -55,6 +61,8 @@ class AdversaryConfig:
       perturbation: ``"isotropic"``: the gradient's samples are ``x + σu``, ``u ~ N(0, I)`` in normalised units;
         ``"ball"``: ``x + σ·√(2ε)·H0^{-1/2}·u``, σ then in units of the ball's own semi-axes (a sample at σ = 1 is
         as far as the ball reaches in its direction), so short and long axes are probed alike.
+      max_halvings: bisection rounds of :func:`feasible_fraction` when the measured W constrains the step (the
+        fraction is then known to within 2^-max_halvings).
     """
 
     epsilon: float
@@ -67,6 +75,7 @@ class AdversaryConfig:
     num_step_sizes: int = struct.field(pytree_node=False, default=6)
     antithetic: bool = struct.field(pytree_node=False, default=True)
     perturbation: str = struct.field(pytree_node=False, default="isotropic")
+    max_halvings: int = struct.field(pytree_node=False, default=10)
 
     def __post_init__(self):
         check_sample_config(sigma=self.sigma, num_samples=self.num_samples, antithetic=self.antithetic)
@@ -82,7 +91,7 @@ class AdversaryConfig:
             v = concrete_float(value)
             if v is not None and not ok(v):
                 raise ValueError(f"{name} must be {rule}, got {value}")
-        for name in ("max_iterations", "num_step_sizes"):
+        for name in ("max_iterations", "num_step_sizes", "max_halvings"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
@@ -227,6 +236,29 @@ def search_direction(grad: jax.Array, x: jax.Array, ball: WassersteinBall, epsil
     return box_constrained_target(grad, ball, epsilon) - x
 
 
+def feasible_fraction(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon, max_halvings: int):
+    """``[]`` the largest t ∈ [0, 1] found with ``W(x + t·p) ≤ ε``, ``x`` and ``p`` ``[d]``.
+
+    The full step is probed first (t = 1 when it is feasible: one W evaluation); otherwise ``max_halvings`` rounds
+    of bisection keep the feasible end, so the returned t has been measured feasible. ``W(x) ≤ ε`` is assumed
+    (t = 0); a probe whose W is NaN counts as infeasible.
+    """
+
+    def unresolved(carry):
+        i, low, high = carry
+        return (i <= max_halvings) & (low < high)
+
+    def probe(carry):
+        i, low, high = carry
+        t = jnp.where(i == 0, 1.0, 0.5 * (low + high)).astype(x.dtype)
+        feasible = wasserstein(x + t * direction) <= epsilon
+        return i + 1, jnp.where(feasible, t, low), jnp.where(feasible, high, t)
+
+    zero, one = jnp.zeros((), x.dtype), jnp.ones((), x.dtype)
+    _, low, _ = jax.lax.while_loop(unresolved, probe, (jnp.zeros((), jnp.int32), zero, one))
+    return low
+
+
 def _line_search(f, x, direction, slope, config: AdversaryConfig):
     """Largest α ∈ {1, β, β², ...} with ``f(x + αp) ≤ f(x) + c1 α gᵀp``; all candidates in one batched call.
 
@@ -263,9 +295,15 @@ def _return_gradient(f, x: jax.Array, key: jax.Array, ball: WassersteinBall, con
 
 
 def adversary_step(
-    objective: Objective, ball: WassersteinBall, state: AdversaryState, key: jax.Array, config: AdversaryConfig
+    objective: Objective,
+    ball: WassersteinBall,
+    state: AdversaryState,
+    key: jax.Array,
+    config: AdversaryConfig,
+    wasserstein: Constraint | None = None,
 ) -> AdversaryState:
-    """One Phase I iteration from ``state``: estimate g, take the closed-form direction, backtrack.
+    """One Phase I iteration from ``state``: estimate g, take the closed-form direction, shorten it to the measured
+    ball when ``wasserstein`` is given (:func:`feasible_fraction`), backtrack.
 
     ``key`` is split into the gradient's perturbation noise and one episode key shared by every evaluation of this
     iteration (common random numbers for the gradient and the line search). No step is taken when ‖g‖ ≤ grad_tol.
@@ -276,6 +314,8 @@ def adversary_step(
     grad_norm = jnp.linalg.norm(grad)
     moving = grad_norm > config.grad_tol
     direction = jnp.where(moving, search_direction(grad, state.x, ball, config.epsilon), 0.0)
+    if wasserstein is not None:
+        direction = direction * feasible_fraction(wasserstein, state.x, direction, config.epsilon, config.max_halvings)
     alpha, value = _line_search(f, state.x, direction, grad @ direction, config)
     x = state.x + alpha * direction
     return AdversaryState(
@@ -302,9 +342,15 @@ def initial_state(x0: jax.Array, ball: WassersteinBall) -> AdversaryState:
 
 
 def phase_one(
-    objective: Objective, ball: WassersteinBall, x0: jax.Array, key: jax.Array, config: AdversaryConfig
+    objective: Objective,
+    ball: WassersteinBall,
+    x0: jax.Array,
+    key: jax.Array,
+    config: AdversaryConfig,
+    wasserstein: Constraint | None = None,
 ) -> AdversaryState:
-    """Run Phase I from a feasible ``x0`` ``[d]`` until ``max_iterations`` or ‖g‖ ≤ ``grad_tol``.
+    """Run Phase I from a feasible ``x0`` ``[d]`` until ``max_iterations`` or ‖g‖ ≤ ``grad_tol``; with
+    ``wasserstein`` (the measured W) every step also stays where the measured W ≤ ε.
 
     A ``lax.while_loop`` of :func:`adversary_step`; iteration ``j`` uses ``fold_in(key, j)``. Returns the final
     state; ``state.x`` is the worst case found (normalised; ``coords.to_physical`` maps it back).
@@ -316,6 +362,6 @@ def phase_one(
         return (state.iteration < config.max_iterations) & (state.grad_norm > config.grad_tol)
 
     def advance(state):
-        return adversary_step(objective, ball, state, jax.random.fold_in(key, state.iteration), config)
+        return adversary_step(objective, ball, state, jax.random.fold_in(key, state.iteration), config, wasserstein)
 
     return jax.lax.while_loop(running, advance, initial_state(x0, ball))

@@ -6,6 +6,10 @@ For the ball ``½ xᵀH0x ≤ ε`` in normalised coordinates (:mod:`wr2l_jax.coo
 - ``anywhere``: ``x_i = ±√(2ε (H0⁻¹)_ii)``, its extreme over the whole ellipsoid (the others moving too);
 
 each mapped to physical units and clipped to the physical bounds. For one parameter the two agree.
+
+Both describe the quadratic model of W. :func:`measured_reach` gives, per parameter alone, where the *measured* W
+reaches ε on the way to those ends: what Phase I with ``constraint="measured"`` can reach (W grows faster than its
+model away from φ0, so this is the shorter reach wherever the model is off).
 """
 
 from __future__ import annotations
@@ -13,10 +17,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wr2l_jax.adversary import WassersteinBall
+from wr2l_jax.adversary import Constraint, WassersteinBall, feasible_fraction
 from wr2l_jax.coords import Coords
 
 
@@ -48,17 +53,47 @@ def ball_reach(ball: WassersteinBall, coords: Coords, epsilon: float) -> Reach:
     )
 
 
-def format_reach(reach: Reach, names: Sequence[str], units: Sequence[str], epsilon: float) -> str:
-    """A text table: one row per parameter, what ε reaches alone and anywhere in the ball."""
-    header = ("parameter", "φ0", f"ε = {epsilon:g}: alone", "anywhere in the ball", "unit")
+def measured_reach(
+    wasserstein: Constraint, ball: WassersteinBall, coords: Coords, epsilon: float, max_halvings: int = 12
+) -> tuple[np.ndarray, np.ndarray]:
+    """Physical ``[d]`` low and high ends, per parameter alone, of the measured ball ``W ≤ ε`` inside the model's
+    reach: each end of :func:`ball_reach`'s ``alone`` segment pulled in along its axis to where the measured W
+    (``wasserstein(x) -> []``) reaches ε, to within 2^-max_halvings of the segment (:func:`feasible_fraction`)."""
+    d = ball.center.shape[0]
+    alone = jnp.sqrt(2.0 * epsilon / jnp.diag(ball.hessian))
+    ends = jnp.concatenate([-jnp.diag(alone), jnp.diag(alone)])  # [2d, d]: each axis, both ways
+    ends = jnp.clip(ball.center + ends, ball.low, ball.high) - ball.center
+
+    @jax.jit
+    def shortened(end):
+        return ball.center + feasible_fraction(wasserstein, ball.center, end, epsilon, max_halvings) * end
+
+    points = jnp.stack([shortened(e) for e in ends])  # one compile; a vmap would hold 2d buckets in memory at once
+    physical = np.asarray(jax.vmap(coords.to_physical)(points), np.float64)
+    index = np.arange(d)
+    return physical[index, index], physical[d + index, index]
+
+
+def format_reach(
+    reach: Reach,
+    names: Sequence[str],
+    units: Sequence[str],
+    epsilon: float,
+    measured: tuple[np.ndarray, np.ndarray] | None = None,
+) -> str:
+    """A text table: one row per parameter, what ε reaches alone and anywhere in the ball, and, given
+    :func:`measured_reach`'s ends, alone in the measured ball."""
+    header = ("parameter", "φ0", f"ε = {epsilon:g}: alone", "anywhere in the ball")
+    header += ("measured W ≤ ε, alone",) * (measured is not None) + ("unit",)
     rows = [header] + [
         (
             name,
             f"{reach.reference[i]:.4g}",
             f"{reach.alone_low[i]:.4g} – {reach.alone_high[i]:.4g}",
             f"{reach.anywhere_low[i]:.4g} – {reach.anywhere_high[i]:.4g}",
-            units[i],
         )
+        + ((f"{measured[0][i]:.4g} – {measured[1][i]:.4g}",) if measured is not None else ())
+        + (units[i],)
         for i, name in enumerate(names)
     ]
     widths = [max(len(r[c]) for r in rows) for c in range(len(header))]

@@ -3,7 +3,8 @@
 For an environment name the ball is built as ``wr2l train`` would build it from the preset (``--params``,
 ``--hessian``, ``--state-scale``, ``--seed`` as there); for a run directory, from its ``config.json`` (the same
 bucket and H0 as the run's). Prints H0's eigenvalues and, per ε, each parameter's reach alone and anywhere in the
-ball (:mod:`wr2l_jax.ball_reach`).
+quadratic model's ball, and alone in the ball of the measured W (what Phase I reaches with ``constraint="measured"``;
+:mod:`wr2l_jax.ball_reach`).
 """
 
 from __future__ import annotations
@@ -41,19 +42,21 @@ def cmd_ball(args: argparse.Namespace) -> int:
     import jax
     import numpy as np
 
-    from wr2l_jax.ball_reach import ball_reach, format_reach
+    from wr2l_jax.ball_reach import ball_reach, format_reach, measured_reach
     from wr2l_jax.train.trainer import make_train
 
     config = _config(args)
     trainer = make_train(config)
     k_ball, _, _ = trainer.init_keys(jax.random.PRNGKey(config.seed))
-    ball, _, floored = jax.jit(trainer.initial_ball)(k_ball)
+    ball, bucket, floored = jax.jit(trainer.initial_ball)(k_ball)
     names = trainer.parameterization.names
     units = [trainer.task.param_spec.entry(n).unit for n in names]
     eigenvalues = np.linalg.eigvalsh(np.asarray(ball.hessian))
     w = config.wr2l
     epsilons = args.epsilon or [w.epsilon]
     reaches = {eps: ball_reach(ball, trainer.coords, eps) for eps in epsilons}
+    wasserstein = trainer.wasserstein(bucket)
+    measured = {eps: measured_reach(wasserstein, ball, trainer.coords, eps) for eps in epsilons}
     if args.json:
         print(
             json.dumps(
@@ -67,7 +70,9 @@ def cmd_ball(args: argparse.Namespace) -> int:
                     "eigenvalues": eigenvalues.tolist(),
                     "floored": int(floored),
                     "reach": {
-                        f"{eps:g}": {k: v.tolist() for k, v in r._asdict().items()} for eps, r in reaches.items()
+                        f"{eps:g}": {k: v.tolist() for k, v in r._asdict().items()}
+                        | {"measured_low": measured[eps][0].tolist(), "measured_high": measured[eps][1].tolist()}
+                        for eps, r in reaches.items()
                     },
                 },
                 indent=2,
@@ -84,7 +89,7 @@ def cmd_ball(args: argparse.Namespace) -> int:
     )
     for eps, reach in reaches.items():
         print()
-        print(format_reach(reach, names, units, eps))
+        print(format_reach(reach, names, units, eps, measured[eps]))
     return 0
 
 

@@ -31,6 +31,7 @@ from wr2l_jax.train.randomization import DISTRIBUTIONS
 from wr2l_jax.wasserstein import STATE_SCALES
 
 HESSIANS = ("gauss_newton", "zero_order")
+CONSTRAINTS = ("measured", "model")
 PRESETS = ("paper", "smoke")
 
 
@@ -46,7 +47,8 @@ class WR2LConfig:
     Attributes:
       epsilon: radius ε ≥ 0 of the ball ``W(φ) ≤ ε``, W the mean over the bucket's (s, a) pairs of the squared
         distance between the successor state under φ and under φ0 (``state_vector``: qpos and qvel for MJX tasks),
-        each dimension divided by ``state_scale``; Phase I uses the second-order model ``½ xᵀH0x`` of W. With
+        each dimension divided by ``state_scale``; Phase I steps by the second-order model ``½ xᵀH0x`` of W and,
+        with ``constraint="measured"``, holds every step to the measured W ≤ ε as well. With
         ``state_scale="raw"`` ε is in squared state units, the paper's definition; ``wr2l ball`` prints what a
         given ε reaches in parameter units.
       sigma: Gaussian-smoothing size σ > 0 of the return gradient (relative change of φ; with
@@ -58,6 +60,10 @@ class WR2LConfig:
         spread over the bucket: dimensionless, but dependent on the bucket's draw).
       perturbation: samples of the return gradient: ``isotropic`` (σ·u in normalised units) or ``ball``
         (σ·√(2ε)·H0^{-1/2}·u, in the ball's own metric).
+      constraint: which W bounds Phase I: ``measured`` (the default: each step's closed-form direction, taken on
+        the quadratic model, is shortened until W measured on the bucket is ≤ ε, so the worst case lies in the
+        ball W ≤ ε itself) or ``model`` (the paper's: the quadratic model alone, which far from φ0 can admit
+        systems whose true W is many times ε).
       grad_samples: J evaluations per gradient estimate (even: antithetic pairs).
       adversary_iterations: Phase I iterations per outer iteration (warm-started from the last worst case).
       step_sizes: candidate steps of the batched Armijo backtracking.
@@ -85,10 +91,16 @@ class WR2LConfig:
     hessian: str = "gauss_newton"
     state_scale: str = "raw"
     perturbation: str = "isotropic"
+    constraint: str = "measured"
 
     def __post_init__(self):
         _check(self.epsilon, "epsilon", lambda v: math.isfinite(v) and v >= 0, "a finite float >= 0")
-        for name, allowed in (("hessian", HESSIANS), ("state_scale", STATE_SCALES), ("perturbation", PERTURBATIONS)):
+        for name, allowed in (
+            ("hessian", HESSIANS),
+            ("state_scale", STATE_SCALES),
+            ("perturbation", PERTURBATIONS),
+            ("constraint", CONSTRAINTS),
+        ):
             _check(getattr(self, name), name, lambda v, allowed=allowed: v in allowed, ", ".join(allowed))
         for name in ("sigma", "hessian_sigma"):
             _check(getattr(self, name), name, lambda v: math.isfinite(v) and v > 0, "a finite float > 0")

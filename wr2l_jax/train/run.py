@@ -202,7 +202,8 @@ def _report_balls(trainer: Trainer, states: list, runs: list[RunDir], progress: 
 
 
 def _warn_outside_ball(rows: list[dict], run: RunDir, warned: set, progress: bool) -> None:
-    """Warn once per run when the measured W at the worst case exceeds 2ε: the second-order model is off there."""
+    """Warn once per run when the measured W at the worst case exceeds 2ε: the second-order model is off there
+    (only Phase I on the model alone, ``wr2l.constraint=model``, can get there)."""
     for row in rows:
         eps, measured = row["epsilon"], row["wasserstein_measured"]
         if eps > 0 and measured > 2 * eps and run.path not in warned:
@@ -210,7 +211,7 @@ def _warn_outside_ball(rows: list[dict], run: RunDir, warned: set, progress: boo
             message = (
                 f"{os.path.basename(run.path)}, outer iteration {row['outer']}: the measured W at the worst "
                 f"case is {measured:.3g} = {measured / eps:.1f}× ε = {eps:g}; the second-order model "
-                f"½xᵀH0x that bounds Phase I underestimates W there (a smaller ε keeps them closer)"
+                f"½xᵀH0x underestimates W there (wr2l.constraint=measured holds Phase I to the measured W)"
             )
             _say(True, f"warning: {message}") if progress else warnings.warn(message, stacklevel=2)
 

@@ -100,7 +100,9 @@ class Trainer:
     @property
     def adversary_steps_per_iteration(self) -> int:
         """Env steps simulated by one Phase I iteration: every J evaluation (the gradient's samples, its baseline,
-        the line search's candidates and the accepted point) runs ``episodes`` whole scans of ``episode_steps``."""
+        the line search's candidates and the accepted point) runs ``episodes`` whole scans of ``episode_steps``.
+        The measured-W probes of ``constraint="measured"`` (one step of each bucket pair per probe, at most
+        ``max_halvings + 1`` probes) are not counted."""
         cfg = self.config.wr2l
         return (cfg.grad_samples + cfg.step_sizes + 2) * cfg.episodes * cfg.episode_steps
 
@@ -233,7 +235,8 @@ class Trainer:
         )
 
     def phase_one(self, state: TrainerState, key: jax.Array) -> AdversaryState:
-        """Phase I from the last worst case, with the policy of ``state`` fixed."""
+        """Phase I from the last worst case, with the policy of ``state`` fixed, bounded by the measured W or by its
+        quadratic model alone (``WR2LConfig.constraint``)."""
         cfg = self.config.wr2l
         adversary = AdversaryConfig(
             epsilon=state.epsilon,
@@ -243,7 +246,8 @@ class Trainer:
             num_step_sizes=cfg.step_sizes,
             perturbation=cfg.perturbation,
         )
-        return phase_one(self.objective(state.ppo), state.ball, state.x, key, adversary)
+        measured = self.wasserstein(state.bucket) if cfg.constraint == "measured" else None
+        return phase_one(self.objective(state.ppo), state.ball, state.x, key, adversary, measured)
 
     def outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
         """The algorithm's choice of worlds (Phase I for WR²L) then Phase II; metrics are ``[]`` scalars of this
