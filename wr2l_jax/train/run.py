@@ -190,15 +190,20 @@ def _unstack(state: Any, n: int) -> list:
 
 
 def _report_balls(trainer: Trainer, states: list, runs: list[RunDir], progress: bool) -> None:
-    """Print, per run of an algorithm with a ball, what its ε reaches in parameter units."""
+    """Print, per run of an algorithm with a ball, what its ε reaches in parameter units (the quadratic model's
+    reach; under the measured constraint Phase I may stop short of it, which ``wr2l ball`` measures)."""
     if not trainer.algorithm.uses_ball:
         return
     names = trainer.parameterization.names
     units = [trainer.task.param_spec.entry(n).unit for n in names]
+    held = trainer.config.wr2l.constraint == "measured"
     for run, state in zip(runs, states, strict=True):
         eps = float(state.epsilon)
         reach = ball_reach(jax.device_get(state.ball), trainer.coords, eps)
-        _say(progress, f"{os.path.basename(run.path)}: {reach_sentence(reach, names, units, eps)}")
+        sentence = reach_sentence(reach, names, units, eps)
+        if held:
+            sentence += "; within it, Phase I keeps the measured W ≤ ε (wr2l ball prints how far that reaches)"
+        _say(progress, f"{os.path.basename(run.path)}: {sentence}")
 
 
 def _warn_outside_ball(rows: list[dict], run: RunDir, warned: set, progress: bool) -> None:
