@@ -103,6 +103,5 @@ def format_reach(
 def reach_sentence(reach: Reach, names: Sequence[str], units: Sequence[str], epsilon: float) -> str:
     """One line, e.g. ``ε = 0.01: the model ½xᵀH0x reaches pole.length 0.53–0.67 m``, the others at φ0."""
     parts = [f"{n} {reach.alone_low[i]:.4g}–{reach.alone_high[i]:.4g} {units[i]}" for i, n in enumerate(names)]
-    return (
-        f"ε = {epsilon:g}: the model ½xᵀH0x reaches " + "; ".join(parts) + (" (each alone, the others at φ0)" if len(names) > 1 else "")
-    )
+    alone = " (each alone, the others at φ0)" if len(names) > 1 else ""
+    return f"ε = {epsilon:g}: the model ½xᵀH0x reaches " + "; ".join(parts) + alone
