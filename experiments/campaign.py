@@ -8,10 +8,12 @@
 Every stage runs as its own subprocess (so a stage that hangs or runs long is killed at its time limit and the
 next still runs) and writes into ``campaign/<stage>/``: its results, ``log.txt`` (stdout and stderr) and
 ``stage.json`` (status ``done`` / ``failed`` / ``timeout``, exit code, wall-clock, device, command). A stage that
-is not done is run again by the next call. ``--archive`` packs the small results of the stages run (JSON,
-Markdown, PNG, logs; no checkpoints or TensorBoard files) into ONE ``.tar.gz``, the form the device machine returns
-best; unpack it at the repository root (``tar xzf campaign.tar.gz``) and commit ``campaign/`` to carry the
-results (and which stages are done) into the next session.
+is not done is run again by the next call. Stages compile into ``.xla_cache/`` of the repository (unless
+``WR2L_COMPILE_CACHE`` is set), which a warm device machine keeps between calls: a stage cut during its compiles
+skips them when the next call on the same machine runs it again. ``--archive`` packs the small results of the
+stages run (JSON, Markdown, PNG, logs; no checkpoints or TensorBoard files) into ONE ``.tar.gz``, the form the
+device machine returns best; unpack it at the repository root (``tar xzf campaign.tar.gz``) and commit
+``campaign/`` to carry the results (and which stages are done) into the next session.
 
 The stages and their budgets are in :data:`STAGES`; ``docs/benchmarks.md`` records what each one measured and the
 device discipline: ask the device's ``status`` first, one call per stage group, never retry in a loop.
@@ -31,6 +33,8 @@ import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ROOT = os.path.join(REPO, "campaign")
+COMPILE_CACHE_ENV = "WR2L_COMPILE_CACHE"  # wr2l_jax.compile_cache.ENV, without importing jax here
+COMPILE_CACHE_DIR = os.path.join(REPO, ".xla_cache")
 KEEP_SUFFIXES = (".json", ".jsonl", ".md", ".png", ".csv", ".txt", ".npz")
 SKIP_DIRS = ("checkpoints", "tb")
 
@@ -89,9 +93,17 @@ def _ppo_stage(task: str, max_train_s: int) -> Stage:
 FIGURE_BUDGET = ("--set", "outer_iterations=20")
 
 
-def _figure_stages(fig: str, script: str, what: str, algos: tuple[str, ...]) -> tuple[Stage, ...]:
+def _figure_stages(
+    fig: str,
+    script: str,
+    what: str,
+    algos: tuple[str, ...],
+    task: tuple[str, ...] = ("--envs", "hopper"),
+    wr2l: tuple[str, ...] = (),
+) -> tuple[Stage, ...]:
     """One stage per algorithm of a figure (its 3 seeds vmapped: one compile), all sharing ``{root}/<fig>``: each
-    trains and evaluates its own group and rewrites the table and plot with every group complete so far."""
+    trains and evaluates its own group and rewrites the table and plot with every group complete so far.
+    ``task`` names the figure's task as its script takes it; ``wr2l`` are extra arguments of the WR²L stage."""
     baselines = [a for a in algos if a != "wr2l"]
     return tuple(
         Stage(
@@ -102,10 +114,10 @@ def _figure_stages(fig: str, script: str, what: str, algos: tuple[str, ...]) -> 
                     f"experiments/{script}",
                     "--preset",
                     "paper",
-                    "--envs",
-                    "hopper",
+                    *task,
                     "--algos",
                     algo,
+                    *(wr2l if algo == "wr2l" else ()),
                     "--baselines",
                     *baselines,
                     *FIGURE_BUDGET,
@@ -162,6 +174,14 @@ STAGES: dict[str, Stage] = {
         _ppo_stage("hopper", 180),
         _ppo_stage("walker2d", 180),
         _ppo_stage("halfcheetah", 180),
+        *_figure_stages(
+            "fig2",
+            "fig2_pendulum.py",
+            "inverted_pendulum pole length, every baseline",
+            ("wr2l", "ppo", "dr", "epopt", "epopt-traj", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp"),
+            task=("--env", "inverted_pendulum"),
+            wr2l=("--epsilons", "0.01", "0.1", "0.4", "1.5", "6", "25"),
+        ),
         *_figure_stages("fig3", "fig3_torso_density.py", "hopper 1D (torso density)", ("wr2l", "ppo", "dr", "epopt")),
         *_figure_stages("fig4", "fig4_heatmaps.py", "hopper 2D heat maps (two ε)", ("wr2l", "ppo", "dr", "epopt")),
         *_figure_stages("fig5", "fig5_random_systems.py", "hopper, 1,000 random high-D systems", ("wr2l", "ppo", "dr")),
@@ -211,6 +231,9 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
     }
     t_stage = time.perf_counter()
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "JAX_DEFAULT_MATMUL_PRECISION": "highest"}
+    # In the repository (ignored by git) rather than the home directory: a warm device machine keeps the ignored
+    # files of the working tree between calls, so a stage cut during its compiles finds them on the next call.
+    env.setdefault(COMPILE_CACHE_ENV, COMPILE_CACHE_DIR)
     with open(os.path.join(out, "log.txt"), "a") as log:
         for command in stage.commands:
             words = _resolve(command, out, root)

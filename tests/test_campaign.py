@@ -43,6 +43,17 @@ def test_stage_done_timeout_failed(campaign, tmp_path):
     ]
 
 
+def test_stages_compile_into_the_repositorys_cache_unless_told_otherwise(campaign, tmp_path, monkeypatch):
+    show = "import os, sys; open(os.path.join(sys.argv[-1], 'cache'), 'w').write(os.environ['WR2L_COMPILE_CACHE'])"
+    stage = campaign.Stage("cache", (("python", "-c", show, "{out}"),), timeout_s=60, what="test")
+    monkeypatch.delenv("WR2L_COMPILE_CACHE", raising=False)
+    campaign.run_stage(stage, str(tmp_path), 60, "cpu")
+    assert (tmp_path / "cache" / "cache").read_text() == os.path.join(REPO, ".xla_cache")
+    monkeypatch.setenv("WR2L_COMPILE_CACHE", str(tmp_path / "elsewhere"))
+    campaign.run_stage(stage, str(tmp_path), 60, "cpu")
+    assert (tmp_path / "cache" / "cache").read_text() == str(tmp_path / "elsewhere")
+
+
 def test_archive_keeps_results_not_checkpoints(campaign, tmp_path):
     stage = tmp_path / "s"
     (stage / "checkpoints").mkdir(parents=True)
