@@ -31,7 +31,7 @@ from wr2l_jax.evaluation.core import EvalResult, summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, config_meta, evaluate_runs, load_run
 from wr2l_jax.train.config import TrainConfig, preset
-from wr2l_jax.train.run import train_runs
+from wr2l_jax.train.run import latest_checkpoint, train_runs
 
 BASELINES = ("ppo", "dr", "epopt", "epopt-traj", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp")
 DEFAULT_BASELINES = ("ppo", "dr", "epopt")
@@ -180,7 +180,7 @@ def ensure_runs(
     if s.as_they_stand:
         return {
             eps: None
-            if any(latest_step(paths[(eps, seed)]) is None for seed in seeds)
+            if any(latest_checkpoint(paths[(eps, seed)]) is None for seed in seeds)
             else [paths[(eps, seed)] for seed in seeds]
             for eps in epsilons
         }
@@ -203,21 +203,16 @@ def ensure_runs(
     return {eps: [paths[(eps, seed)] for seed in seeds] for eps in epsilons}
 
 
-def latest_step(path: str) -> int | None:
-    """The outer iteration of the run directory's latest checkpoint, or None before its first."""
-    checkpoints = os.path.join(path, "checkpoints")
-    steps = [int(d) for d in os.listdir(checkpoints) if d.isdigit()] if os.path.isdir(checkpoints) else []
-    return max(steps, default=None)
-
-
-def progress_note(groups: dict[str, Sequence[str]]) -> str:
-    """A sentence naming, per group, the outer iterations its runs reached of their budget (runs evaluated as
-    they stand)."""
+def progress_note(groups: dict[str, Sequence[str] | None]) -> str:
+    """A sentence naming, per group whose runs all exist, the outer iterations its runs reached of their budget
+    (runs evaluated as they stand)."""
     parts = []
     for label, paths in groups.items():
+        if paths is None:
+            continue
         with open(os.path.join(paths[0], "config.json")) as f:
             budget = json.load(f)["outer_iterations"]
-        reached = sorted({latest_step(p) for p in paths})
+        reached = sorted({latest_checkpoint(p) for p in paths})
         parts.append(f"{label} {'/'.join(map(str, reached))} of {budget}")
     return " Runs evaluated as they stand, at their latest checkpoint (outer iterations): " + "; ".join(parts) + "."
 
@@ -240,7 +235,7 @@ def _evaluation_cache(path: str, systems, s: Setup, seed: int) -> str:
     """Where a run's returns on ``systems`` (with this episode count, step cap and key) are kept: a small
     ``.npz`` in the run directory, so a figure can be assembled from runs whose checkpoints stayed elsewhere."""
     digest = hashlib.sha1(np.ascontiguousarray(systems.phis, np.float64).tobytes())
-    step = latest_step(path)  # a run trained further is evaluated again
+    step = latest_checkpoint(path)  # a run trained further is evaluated again
     digest.update(repr((systems.parameterization.names, s.size.episodes, s.size.max_steps, seed, step)).encode())
     return os.path.join(path, "evaluations", f"{digest.hexdigest()[:16]}.npz")
 

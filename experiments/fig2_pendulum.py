@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 
 from common import (
-    available,
     baseline_groups,
     ensure_runs,
     evaluate_and_plot,
@@ -67,7 +66,7 @@ def main() -> None:
     )
     notes += overrides_note(s)
     if s.as_they_stand:
-        notes += progress_note(available(groups))
+        notes += progress_note(groups)
     write_markdown(
         os.path.join(s.out, f"fig2_{env}.md"),
         "Fig. 2: pole length",

@@ -1,6 +1,7 @@
 """A paper figure assembled over two calls, as the GPU campaign runs it: each call trains and evaluates one
 algorithm (``--algos``), the table gathers every finished group, and evaluations are cached in the run
-directories so the second call re-evaluates nothing."""
+directories so the second call re-evaluates nothing; ``--as-they-stand`` evaluates what exists and says how far
+it trained."""
 
 import os
 import subprocess
@@ -9,7 +10,7 @@ import sys
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _figure(tmp_path, algo: str) -> subprocess.CompletedProcess:
+def _figure(tmp_path, algo: str, *extra: str) -> subprocess.CompletedProcess:
     command = [
         sys.executable,
         "experiments/fig2_pendulum.py",
@@ -29,6 +30,7 @@ def _figure(tmp_path, algo: str) -> subprocess.CompletedProcess:
         str(tmp_path / "runs"),
         "--out",
         str(tmp_path),
+        *extra,
     ]
     proc = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -49,3 +51,8 @@ def test_a_figure_split_over_two_calls_gathers_both_groups(tmp_path):
     assert len(runs) == 2 and all("-set" in r for r in runs)
     for run in runs:
         assert len(os.listdir(tmp_path / "runs" / run / "evaluations")) == 1
+    # Evaluated as they stand: nothing trains, the note names how far each group got.
+    third = _figure(tmp_path, "wr2l", "--as-they-stand")
+    assert "training" not in third.stderr.lower()
+    table = (tmp_path / "fig2_cartpole.md").read_text()
+    assert "at their latest checkpoint (outer iterations): wr2l ε = 0.01 2 of 2; ppo 2 of 2." in table

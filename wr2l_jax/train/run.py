@@ -89,6 +89,12 @@ def _restore_leaves(template: Any, saved: dict[str, Any]) -> Any:
     return jax.tree.unflatten(treedef, leaves)
 
 
+def latest_checkpoint(path: str) -> int | None:
+    """The outer iteration of run directory ``path``'s latest checkpoint, or None before its first."""
+    checkpoints = os.path.join(os.path.abspath(path), "checkpoints")
+    return ocp.CheckpointManager(checkpoints).latest_step() if os.path.isdir(checkpoints) else None
+
+
 def restore_checkpoint(path: str, template: Any, step: int | None = None) -> Any:
     """The TrainerState saved in run directory ``path`` (latest step by default), shaped like ``template``
     (a state or its ``jax.eval_shape``)."""
