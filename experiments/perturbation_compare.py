@@ -2,6 +2,7 @@
 (``ball``), on trained policies: which finds the lower worst-case return inside the same ball?
 
     python experiments/perturbation_compare.py runs/inverted_pendulum-1d-wr2l-eps0.4-paper-seed0 ... --out DIR
+    python experiments/perturbation_compare.py runs/inverted_pendulum-1d-ppo-paper-seed0 --epsilon 1.5 --out DIR
 
 For every run directory (its trained policy, its ball and ε), Phase I starts at φ0 with each setting and each of
 ``--repeats`` keys, with the run's own Phase I sizes and ``--iterations`` iterations; the worst case found is then
@@ -29,7 +30,9 @@ from wr2l_jax.train.trainer import make_train
 SETTINGS = (("isotropic", 0.05), ("ball", 0.1), ("ball", 0.3))
 
 
-def compare_run(path: str, iterations: int, repeats: int, episodes: int) -> list[dict]:
+def compare_run(path: str, iterations: int, repeats: int, episodes: int, epsilon: float | None = None) -> list[dict]:
+    """The rows of one run: its policy against Phase I of each setting, in the run's ball (``epsilon`` replacing
+    its ε; a run without a ball, e.g. PPO's, gets the ball WR²L would build from its config)."""
     run = load_run(path)
     rows = []
     for perturbation, sigma in SETTINGS:
@@ -38,6 +41,12 @@ def compare_run(path: str, iterations: int, repeats: int, episodes: int) -> list
         )
         trainer = make_train(dataclasses.replace(run.config, wr2l=wr2l))
         state = restore_checkpoint(path, jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
+        if not trainer.algorithm.uses_ball:
+            trainer = make_train(dataclasses.replace(run.config, algo="wr2l", wr2l=wr2l))
+            ball, bucket, _ = jax.jit(trainer.initial_ball)(trainer.init_keys(jax.random.PRNGKey(run.config.seed))[0])
+            state = state.replace(ball=ball, bucket=bucket)
+        if epsilon is not None:
+            state = state.replace(epsilon=jnp.asarray(epsilon, jnp.float32))
         state = state.replace(x=jnp.zeros_like(state.x))
         score = return_objective(
             trainer.task,
@@ -90,10 +99,15 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=8)
     parser.add_argument("--episodes", type=int, default=16)
+    parser.add_argument("--epsilon", type=float, default=None, help="the ball's ε instead of each run's own")
     parser.add_argument("--out", default=".")
     args = parser.parse_args()
     compile_cache.enable()
-    rows = [row for path in args.runs for row in compare_run(path, args.iterations, args.repeats, args.episodes)]
+    rows = [
+        row
+        for path in args.runs
+        for row in compare_run(path, args.iterations, args.repeats, args.episodes, args.epsilon)
+    ]
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "perturbation_compare.json"), "w") as f:
         json.dump(rows, f, indent=2)
