@@ -44,14 +44,14 @@ def test_measured_reach_is_where_the_true_w_meets_epsilon(coords):
     epsilon = 0.02
     steep = lambda x: 0.5 * jnp.sum(x**2) + 50.0 * jnp.sum(x**2) ** 2
     root = np.sqrt((-0.5 + np.sqrt(0.25 + 200.0 * epsilon)) / 100.0)
-    low, high = measured_reach(steep, unbounded_ball(np.eye(2)), coords, epsilon)
+    low, high = measured_reach(steep, unbounded_ball(np.eye(2)), coords, [epsilon])[epsilon]
     reference, scale = np.asarray(coords.reference), np.asarray(coords.scale)
     model_end = np.sqrt(2 * epsilon)
     np.testing.assert_allclose((high - reference) / scale, root, atol=model_end * 2.0**-12, rtol=1e-5)
     np.testing.assert_allclose((reference - low) / scale, root, atol=model_end * 2.0**-12, rtol=1e-5)
     quadratic = lambda x: 0.5 * x @ jnp.asarray(HESSIAN, jnp.float32) @ x
     reach = ball_reach(unbounded_ball(HESSIAN), coords, epsilon)
-    low, high = measured_reach(quadratic, unbounded_ball(HESSIAN), coords, epsilon)
+    low, high = measured_reach(quadratic, unbounded_ball(HESSIAN), coords, [epsilon])[epsilon]
     # The model's ends lie on W = ε itself, where rounding can put the full step just outside: one bisection step.
     resolution = scale * np.sqrt(2 * epsilon / np.diag(HESSIAN)) * 2.0**-12
     assert np.all(np.abs(low - reach.alone_low) <= resolution * (1 + 1e-3)), (low, reach.alone_low)

@@ -36,9 +36,14 @@ class Reach(NamedTuple):
     anywhere_high: np.ndarray
 
 
+def _alone(ball: WassersteinBall, epsilon) -> jax.Array:
+    """``[d]`` each coordinate's offset to the model ball's surface along its own axis, the others at the center."""
+    return jnp.sqrt(2.0 * epsilon / jnp.diag(ball.hessian))
+
+
 def ball_reach(ball: WassersteinBall, coords: Coords, epsilon: float) -> Reach:
     """The reach of the ball of radius ``epsilon`` around ``ball.center`` in every coordinate."""
-    alone = jnp.sqrt(2.0 * epsilon / jnp.diag(ball.hessian))
+    alone = _alone(ball, epsilon)
     anywhere = jnp.sqrt(2.0 * epsilon * jnp.diag(ball.hessian_inv))
 
     def physical(offset):
@@ -54,24 +59,32 @@ def ball_reach(ball: WassersteinBall, coords: Coords, epsilon: float) -> Reach:
 
 
 def measured_reach(
-    wasserstein: Constraint, ball: WassersteinBall, coords: Coords, epsilon: float, max_halvings: int = 12
-) -> tuple[np.ndarray, np.ndarray]:
-    """Physical ``[d]`` low and high ends, per parameter alone, of the measured ball ``W ≤ ε`` inside the model's
-    reach: each end of :func:`ball_reach`'s ``alone`` segment pulled in along its axis to where the measured W
-    (``wasserstein(x) -> []``) reaches ε, to within 2^-max_halvings of the segment (:func:`feasible_fraction`)."""
+    wasserstein: Constraint,
+    ball: WassersteinBall,
+    coords: Coords,
+    epsilons: Sequence[float],
+    max_halvings: int = 12,
+) -> dict[float, tuple[np.ndarray, np.ndarray]]:
+    """Per ε of ``epsilons``, the physical ``[d]`` low and high ends, per parameter alone, of the measured ball
+    ``W ≤ ε`` inside the model's reach: each end of :func:`ball_reach`'s ``alone`` segment pulled in along its axis
+    to where the measured W (``wasserstein(x) -> []``) reaches ε, to within 2^-max_halvings of the segment
+    (:func:`feasible_fraction`). One compile serves every ε."""
     d = ball.center.shape[0]
-    alone = jnp.sqrt(2.0 * epsilon / jnp.diag(ball.hessian))
-    ends = jnp.concatenate([-jnp.diag(alone), jnp.diag(alone)])  # [2d, d]: each axis, both ways
-    ends = jnp.clip(ball.center + ends, ball.low, ball.high) - ball.center
 
     @jax.jit
-    def shortened(end):
+    def shortened(axis_end, epsilon):
+        end = jnp.clip(ball.center + axis_end * _alone(ball, epsilon), ball.low, ball.high) - ball.center
         return ball.center + feasible_fraction(wasserstein, ball.center, end, epsilon, max_halvings) * end
 
-    points = jnp.stack([shortened(e) for e in ends])  # one compile; a vmap would hold 2d buckets in memory at once
-    physical = np.asarray(jax.vmap(coords.to_physical)(points), np.float64)
+    axis_ends = np.concatenate([-np.eye(d), np.eye(d)])  # [2d, d]: each axis, both ways
     index = np.arange(d)
-    return physical[index, index], physical[d + index, index]
+    reach = {}
+    for epsilon in epsilons:
+        # One end at a time: a vmap would hold 2d buckets in memory at once.
+        points = jnp.stack([shortened(e, jnp.float32(epsilon)) for e in axis_ends])
+        physical = np.asarray(jax.vmap(coords.to_physical)(points), np.float64)
+        reach[epsilon] = (physical[index, index], physical[d + index, index])
+    return reach
 
 
 def format_reach(

@@ -55,8 +55,7 @@ def cmd_ball(args: argparse.Namespace) -> int:
     w = config.wr2l
     epsilons = args.epsilon or [w.epsilon]
     reaches = {eps: ball_reach(ball, trainer.coords, eps) for eps in epsilons}
-    wasserstein = trainer.wasserstein(bucket)
-    measured = {eps: measured_reach(wasserstein, ball, trainer.coords, eps) for eps in epsilons}
+    measured = measured_reach(trainer.wasserstein(bucket), ball, trainer.coords, epsilons)
     if args.json:
         print(
             json.dumps(
