@@ -34,20 +34,22 @@ def compare_run(path: str, iterations: int, repeats: int, episodes: int, epsilon
     """The rows of one run: its policy against Phase I of each setting, in the run's ball (``epsilon`` replacing
     its ε; a run without a ball, e.g. PPO's, gets the ball WR²L would build from its config)."""
     run = load_run(path)
+    # The policy, bucket and ball do not depend on the setting: restored (or built) once for all of them.
+    trained = make_train(run.config)
+    state = restore_checkpoint(path, jax.eval_shape(trained.init, jax.random.PRNGKey(0)))
+    config = run.config
+    if not trained.algorithm.uses_ball:
+        config = dataclasses.replace(run.config, algo="wr2l")
+        k_ball = trained.init_keys(jax.random.PRNGKey(run.config.seed))[0]
+        ball, bucket, _ = jax.jit(make_train(config).initial_ball)(k_ball)
+        state = state.replace(ball=ball, bucket=bucket)
+    if epsilon is not None:
+        state = state.replace(epsilon=jnp.asarray(epsilon, jnp.float32))
+    state = state.replace(x=jnp.zeros_like(state.x))
     rows = []
     for perturbation, sigma in SETTINGS:
-        wr2l = dataclasses.replace(
-            run.config.wr2l, perturbation=perturbation, sigma=sigma, adversary_iterations=iterations
-        )
-        trainer = make_train(dataclasses.replace(run.config, wr2l=wr2l))
-        state = restore_checkpoint(path, jax.eval_shape(trainer.init, jax.random.PRNGKey(0)))
-        if not trainer.algorithm.uses_ball:
-            trainer = make_train(dataclasses.replace(run.config, algo="wr2l", wr2l=wr2l))
-            ball, bucket, _ = jax.jit(trainer.initial_ball)(trainer.init_keys(jax.random.PRNGKey(run.config.seed))[0])
-            state = state.replace(ball=ball, bucket=bucket)
-        if epsilon is not None:
-            state = state.replace(epsilon=jnp.asarray(epsilon, jnp.float32))
-        state = state.replace(x=jnp.zeros_like(state.x))
+        wr2l = dataclasses.replace(config.wr2l, perturbation=perturbation, sigma=sigma, adversary_iterations=iterations)
+        trainer = make_train(dataclasses.replace(config, wr2l=wr2l))
         score = return_objective(
             trainer.task,
             trainer.parameterization,
