@@ -88,8 +88,8 @@ def _ppo_stage(task: str, max_train_s: int) -> Stage:
     )
 
 
-# The figures' budget on the GPU: 20 outer iterations of the paper preset (13.1M env steps per hopper run, the
-# paper preset's 50M would not fit a call), every run of a figure at the same budget.
+# The hopper figures' budget on the GPU: 20 outer iterations of the paper preset (13.1M env steps per hopper run,
+# the paper preset's 50M would not fit a call), every run of a figure at the same budget.
 FIGURE_BUDGET = ("--set", "outer_iterations=20")
 
 
@@ -100,10 +100,12 @@ def _figure_stages(
     algos: tuple[str, ...],
     task: tuple[str, ...] = ("--envs", "hopper"),
     wr2l: tuple[str, ...] = (),
+    budget: tuple[str, ...] = FIGURE_BUDGET,
 ) -> tuple[Stage, ...]:
     """One stage per algorithm of a figure (its 3 seeds vmapped: one compile), all sharing ``{root}/<fig>``: each
     trains and evaluates its own group and rewrites the table and plot with every group complete so far.
-    ``task`` names the figure's task as its script takes it; ``wr2l`` are extra arguments of the WR²L stage."""
+    ``task`` names the figure's task as its script takes it; ``wr2l`` are extra arguments of the WR²L stage;
+    ``budget`` the ``--set`` arguments that fix every run's budget."""
     baselines = [a for a in algos if a != "wr2l"]
     return tuple(
         Stage(
@@ -120,7 +122,7 @@ def _figure_stages(
                     *(wr2l if algo == "wr2l" else ()),
                     "--baselines",
                     *baselines,
-                    *FIGURE_BUDGET,
+                    *budget,
                     "--runs",
                     f"{{root}}/{fig}/runs",
                     "--out",
@@ -181,6 +183,7 @@ STAGES: dict[str, Stage] = {
             ("wr2l", "ppo", "dr", "epopt", "epopt-traj", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp"),
             task=("--env", "inverted_pendulum"),
             wr2l=("--epsilons", "0.01", "0.1", "0.4", "1.5", "6", "25"),
+            budget=(),  # the preset's 30 outer iterations (4.9M env steps): the CPU groups' budget, one table
         ),
         *_figure_stages("fig3", "fig3_torso_density.py", "hopper 1D (torso density)", ("wr2l", "ppo", "dr", "epopt")),
         *_figure_stages("fig4", "fig4_heatmaps.py", "hopper 2D heat maps (two ε)", ("wr2l", "ppo", "dr", "epopt")),
