@@ -241,11 +241,21 @@ def wr2l_label(env: str, preset_name: str, epsilon: float | None) -> str:
     return f"wr2l ε = {preset(env, preset_name).wr2l.epsilon if epsilon is None else epsilon:g}"
 
 
+def _trained_step(path: str) -> int | None:
+    """The outer iteration run directory ``path``'s policy is from: a finished run's last (its ``summary.json``,
+    which travels where checkpoints don't), else its latest checkpoint's."""
+    summary = os.path.join(path, "summary.json")
+    if os.path.exists(summary):
+        with open(summary) as f:
+            return int(json.load(f)["outer_iterations"])
+    return latest_checkpoint(path)
+
+
 def _evaluation_cache(path: str, systems, s: Setup, seed: int) -> str:
     """Where a run's returns on ``systems`` (with this episode count, step cap and key) are kept: a small
     ``.npz`` in the run directory, so a figure can be assembled from runs whose checkpoints stayed elsewhere."""
     digest = hashlib.sha1(np.ascontiguousarray(systems.phis, np.float64).tobytes())
-    step = latest_checkpoint(path)  # a run trained further is evaluated again
+    step = _trained_step(path)  # a run trained further is evaluated again
     digest.update(repr((systems.parameterization.names, s.size.episodes, s.size.max_steps, seed, step)).encode())
     return os.path.join(path, "evaluations", f"{digest.hexdigest()[:16]}.npz")
 

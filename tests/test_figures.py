@@ -4,6 +4,7 @@ directories so the second call re-evaluates nothing; ``--as-they-stand`` evaluat
 it trained."""
 
 import os
+import shutil
 import subprocess
 import sys
 
@@ -48,6 +49,7 @@ def test_a_figure_split_over_two_calls_gathers_both_groups(tmp_path):
     second = _figure(tmp_path, "ppo")
     table = (tmp_path / "fig2_cartpole.md").read_text()
     assert "| wr2l ε = 0.01 | 1 |" in table and "| ppo | 1 |" in table
+    rows = _rows(table)
     assert "wr2l ε=0.01 seed 0" not in second.stderr  # its returns came from the cache, not a new evaluation
     runs = sorted(os.listdir(tmp_path / "runs"))
     assert len(runs) == 2 and all("-set" in r for r in runs)
@@ -58,6 +60,16 @@ def test_a_figure_split_over_two_calls_gathers_both_groups(tmp_path):
     assert "training" not in third.stderr.lower()
     table = (tmp_path / "fig2_cartpole.md").read_text()
     assert "at their latest checkpoint (outer iterations): wr2l ε = 0.01 2 of 2; ppo 2 of 2." in table
+    # Runs that came back from another machine without their checkpoints enter the table from their caches.
+    for run in runs:
+        shutil.rmtree(tmp_path / "runs" / run / "checkpoints")
+    fourth = _figure(tmp_path, "ppo")
+    assert "training" not in fourth.stderr.lower() and "seed 0" not in fourth.stderr
+    assert _rows((tmp_path / "fig2_cartpole.md").read_text()) == rows
+
+
+def _rows(table: str) -> list[str]:
+    return [line for line in table.splitlines() if line.startswith(("| wr2l ε", "| ppo |"))]
 
 
 def test_a_learner_setting_changes_only_the_runs_whose_learner_has_it():
