@@ -337,8 +337,10 @@ def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
 # Paper references: hopper and walker2d are trained around a torso density of 1750 (Figs. 3, 4).
 _PAPER_PHI0 = {"hopper": {"torso.density": 1750.0}, "walker2d": {"torso.density": 1750.0}}
 # ε of the paper's 2D experiments (Fig. 4, middle column), in its units: W on raw successor states (state_scale
-# "raw"), which does not depend on how φ is coordinatised.
-_PAPER_EPSILON = {"hopper": 0.003, "walker2d": 0.1, "halfcheetah": 0.005}
+# "raw"), which does not depend on how φ is coordinatised. The paper gives none for the pendulum: 0.4 is the radius
+# of our measured-ball sweep (0.01-25) whose WR²L was the most robust at the PPO budget, its measured ball reaching
+# 0.38-0.91 m (docs/results/fig2_inverted_pendulum.md); the cart-pole keeps the fallback 0.01.
+_PAPER_EPSILON = {"hopper": 0.003, "walker2d": 0.1, "halfcheetah": 0.005, "inverted_pendulum": 0.4}
 _PAPER_PARAMS = {"inverted_pendulum": "1d", "cartpole": "1d", "cartpole_discrete": "1d"}
 
 
