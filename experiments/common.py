@@ -213,6 +213,16 @@ def ensure_runs(
     return {eps: [paths[(eps, seed)] for seed in seeds] for eps in epsilons}
 
 
+def _trained_step(path: str) -> int | None:
+    """The outer iteration run directory ``path``'s policy is from: a finished run's last (its ``summary.json``,
+    which travels where checkpoints don't), else its latest checkpoint's."""
+    summary = os.path.join(path, "summary.json")
+    if os.path.exists(summary):
+        with open(summary) as f:
+            return int(json.load(f)["outer_iterations"])
+    return latest_checkpoint(path)
+
+
 def progress_note(groups: dict[str, Sequence[str] | None]) -> str:
     """A sentence naming, per group whose runs all exist, the outer iterations its runs reached of their budget
     (runs evaluated as they stand)."""
@@ -222,7 +232,7 @@ def progress_note(groups: dict[str, Sequence[str] | None]) -> str:
             continue
         with open(os.path.join(paths[0], "config.json")) as f:
             budget = json.load(f)["outer_iterations"]
-        reached = sorted({latest_checkpoint(p) for p in paths})
+        reached = sorted({_trained_step(p) for p in paths})
         parts.append(f"{label} {'/'.join(map(str, reached))} of {budget}")
     return " Runs evaluated as they stand, at their latest checkpoint (outer iterations): " + "; ".join(parts) + "."
 
@@ -239,16 +249,6 @@ def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
 def wr2l_label(env: str, preset_name: str, epsilon: float | None) -> str:
     """``wr2l ε = E`` with the preset's ε where ``epsilon`` is None."""
     return f"wr2l ε = {preset(env, preset_name).wr2l.epsilon if epsilon is None else epsilon:g}"
-
-
-def _trained_step(path: str) -> int | None:
-    """The outer iteration run directory ``path``'s policy is from: a finished run's last (its ``summary.json``,
-    which travels where checkpoints don't), else its latest checkpoint's."""
-    summary = os.path.join(path, "summary.json")
-    if os.path.exists(summary):
-        with open(summary) as f:
-            return int(json.load(f)["outer_iterations"])
-    return latest_checkpoint(path)
 
 
 def _evaluation_cache(path: str, systems, s: Setup, seed: int) -> str:
