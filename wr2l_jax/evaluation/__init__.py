@@ -5,6 +5,7 @@ returns), :mod:`~wr2l_jax.evaluation.runs` (policies from run directories), :mod
 
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, evaluate, summarize
 from wr2l_jax.evaluation.runs import LoadedRun, deterministic_act, load_run
+from wr2l_jax.evaluation.stats import SeedSummary, WelchTest, bootstrap_interval, seed_summary, welch
 from wr2l_jax.evaluation.systems import (
     Sweep,
     TestSystems,
@@ -18,14 +19,19 @@ __all__ = [
     "EvalResult",
     "Evaluator",
     "LoadedRun",
+    "SeedSummary",
     "Sweep",
     "TestSystems",
+    "WelchTest",
+    "bootstrap_interval",
     "deterministic_act",
     "evaluate",
     "grid_systems",
     "load_run",
     "parse_sweep",
     "random_systems",
+    "seed_summary",
     "summarize",
     "sweep_systems",
+    "welch",
 ]
