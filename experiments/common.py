@@ -4,9 +4,10 @@ aggregating over seeds, and the markdown table.
 Every script trains WR²L and the baselines from the same :func:`wr2l_jax.train.config.preset` (so the same
 budget and seeds: ``algo="ppo"`` only drops Phase I; the sampling baselines ``dr`` and ``epopt`` drop it too and
 draw random systems of the same parameter set, :mod:`wr2l_jax.train.randomization`), evaluates each seed's
-deterministic policy on the same test systems with the same episode keys, and reports per algorithm the mean ±
-std over seeds of: the return at φ0, the mean over systems, the worst system, and the lower-10 % mean (CVaR10).
-Plots draw the mean over seeds of each system's return with the std over seeds as the band.
+deterministic policy on the same test systems with the same episode keys, and reports per algorithm and its number
+of seeds, over seeds, the mean ± sample std (``ddof = 1``) [95 % Student-t interval of the mean] of: the return at
+φ0, the mean over systems, the worst system, and the lower-10 % mean (CVaR10) (:mod:`wr2l_jax.evaluation.stats`).
+Plots draw the mean over seeds of each system's return with the sample std over seeds as the band.
 
 A run directory that already holds ``summary.json`` is reused, so an interrupted script picks up where it stopped
 and a paper run trained elsewhere can be dropped into ``--runs``.
@@ -30,6 +31,7 @@ from wr2l_jax.config_paths import parse_assignments
 from wr2l_jax.evaluation.core import EvalResult, summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, config_meta, evaluate_runs, load_run
+from wr2l_jax.evaluation.stats import format_summary, sample_std, seed_summary
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.run import latest_checkpoint, train_runs
 
@@ -326,20 +328,26 @@ def evaluate_and_plot(
 
 
 def seed_series(label: str, evaluations: Sequence[RunEvaluation]) -> Series:
-    """Mean over seeds of each system's mean return, with the std over seeds as the band."""
+    """Mean over seeds of each system's mean return, with the sample std over seeds (``ddof = 1``) as the band
+    (NaN, no band, for one seed)."""
     means = np.stack([e.result.mean for e in evaluations])
-    return Series(f"{label} ({len(evaluations)} seeds)", means.mean(0), means.std(0))
+    return Series(f"{label} ({len(evaluations)} seeds)", means.mean(0), sample_std(means, axis=0))
+
+
+TABLE_STATISTICS = ("nominal", "mean", "worst", "cvar10")
+CELL_NOTE = (
+    "Cells: mean ± sample std (ddof = 1) over the row's seeds [95 % Student-t interval of the mean]; one seed: no "
+    "spread (n/a)."
+)
 
 
 def table_rows(groups: dict[str, list[RunEvaluation]]) -> list[list[str]]:
-    """One markdown row per group: nominal, mean, worst, CVaR10 as mean ± std over seeds."""
+    """One markdown row per group: its label, its number of seeds, then nominal, mean, worst, CVaR10 each as
+    ``mean ± std [low, high]`` over seeds (:func:`wr2l_jax.evaluation.stats.seed_summary`)."""
     rows = []
     for label, evaluations in groups.items():
         summaries = [summarize(e.result) for e in evaluations]
-        cells = []
-        for k in ("nominal", "mean", "worst", "cvar10"):
-            v = np.array([s[k] for s in summaries])
-            cells.append(f"{v.mean():.1f} ± {v.std():.1f}")
+        cells = [format_summary(seed_summary([s[k] for s in summaries])) for k in TABLE_STATISTICS]
         rows.append([label, str(len(evaluations)), *cells])
     return rows
 
@@ -360,7 +368,7 @@ def overrides_note(s: Setup) -> str:
 def write_markdown(path: str, title: str, notes: str, sections: Sequence[tuple[str, list[list[str]]]]) -> None:
     header = "| algorithm | seeds | return at φ0 | mean | worst | CVaR10 |\n|---|---|---|---|---|---|\n"
     with open(path, "w") as f:
-        f.write(f"# {title}\n\n{notes}\n")
+        f.write(f"# {title}\n\n{notes}\n\n{CELL_NOTE}\n")
         for heading, rows in sections:
             f.write(f"\n## {heading}\n\n{header}")
             f.writelines("| " + " | ".join(r) + " |\n" for r in rows)

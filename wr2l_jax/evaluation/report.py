@@ -13,9 +13,10 @@
 the device simulated (:class:`wr2l_jax.evaluation.EvalResult`). The CSV has one row per run and system: ``label,
 algo, seed, <every parameter>, mean, std, mean_length``.
 
-Plots (:func:`plot_systems`): one swept parameter -> mean return against it with a ±band, one curve per series;
-two -> one heat map per series on a shared colour scale; anything else (grids, random systems, three or more
-sweeps) -> a histogram of the per-system mean returns, one per series.
+Plots (:func:`plot_systems`): one swept parameter -> mean return against it with a band of ± each series'
+``spread`` (:class:`Series`), one curve per series; two -> one heat map per series on a shared colour scale;
+anything else (grids, random systems, three or more sweeps) -> a histogram of the per-system mean returns, one per
+series.
 """
 
 from __future__ import annotations
@@ -36,7 +37,9 @@ from wr2l_jax.evaluation.systems import TestSystems  # noqa: E402
 
 
 class Series(NamedTuple):
-    """One line / panel / histogram of a plot: ``mean`` ``[S]`` per system and a ``spread`` ``[S]`` band."""
+    """One line / panel / histogram of a plot: ``mean`` ``[S]`` per system and a ``spread`` ``[S]`` band (drawn as
+    ``mean ± spread``; NaN draws none). Over seeds it is the sample std, ``ddof = 1``
+    (:func:`wr2l_jax.evaluation.stats.sample_std`); :func:`series_of` uses one run's std over its episodes."""
 
     label: str
     mean: np.ndarray
