@@ -85,7 +85,7 @@ def test_hessian_estimate_is_symmetric_and_variance_reduction_helps():
     assert rms_error(reduced, A) < 0.1 * rms_error(plain, A)
 
 
-def test_positive_definite_step_floors_only_the_small_eigenvalues():
+def test_the_opt_in_relative_floor_raises_the_small_eigenvalues_to_a_fraction_of_the_largest():
     q, _ = jnp.linalg.qr(jax.random.normal(jax.random.PRNGKey(1), (4, 4)))
     eigenvalues = jnp.array([2.0, 0.5, -0.1, 1e-6])
     pd = make_positive_definite((q * eigenvalues) @ q.T, relative_floor=1e-3)
@@ -100,6 +100,64 @@ def test_positive_definite_step_floors_only_the_small_eigenvalues():
 def test_positive_definite_step_of_a_zero_matrix_is_finite():
     pd = make_positive_definite(jnp.zeros((2, 2)))
     assert np.all(np.isfinite(pd.inverse)) and float(jnp.min(jnp.linalg.eigvalsh(pd.matrix))) > 0
+
+
+def _rotated(eigenvalues: np.ndarray, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """``(q, q diag(eigenvalues) qᵀ)`` in float64 with a random orthogonal ``q`` (numpy, not the code under test)."""
+    q, _ = np.linalg.qr(np.random.default_rng(seed).normal(size=(len(eigenvalues), len(eigenvalues))))
+    return q, (q * eigenvalues) @ q.T
+
+
+def test_a_positive_semi_definite_spectrum_spanning_six_decades_is_kept_whole():
+    """The absolute floor (1e-8) leaves every eigenvalue of 1e-6..1 as it is (in float64, where the arithmetic
+    resolves them); the relative floor it replaced (1e-3 · λ_max) would have raised the two below 1e-3."""
+    eigenvalues = np.logspace(-6, 0, 5)
+    q, matrix = _rotated(eigenvalues)
+    with jax.enable_x64(True):
+        pd = make_positive_definite(jnp.asarray(matrix))
+        kept = np.linalg.eigvalsh(np.asarray(pd.matrix))
+        assert int(pd.num_floored) == 0
+        np.testing.assert_allclose(kept, eigenvalues, rtol=1e-8)
+        np.testing.assert_allclose(np.asarray(pd.matrix), matrix, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(pd.inverse), np.linalg.inv(matrix), rtol=1e-8, atol=1e-8)
+        assert int(make_positive_definite(jnp.asarray(matrix), relative_floor=1e-3).num_floored) == 2
+
+
+def test_negative_eigenvalues_are_raised_to_the_floor_and_the_inverse_is_the_floored_matrix_inverse():
+    eigenvalues = np.array([2.0, 0.5, -0.1, -1e-3])
+    q, matrix = _rotated(eigenvalues)
+    floored = (q * np.maximum(eigenvalues, 1e-8)) @ q.T  # the floored matrix built by hand
+    with jax.enable_x64(True):
+        pd = make_positive_definite(jnp.asarray(matrix), floor=1e-8)
+        assert int(pd.num_floored) == 2
+        np.testing.assert_allclose(np.linalg.eigvalsh(np.asarray(pd.matrix)), [1e-8, 1e-8, 0.5, 2.0], rtol=1e-6, atol=0)
+        np.testing.assert_allclose(np.asarray(pd.matrix), floored, rtol=0, atol=1e-14)
+        reference = np.linalg.inv(floored)  # entries up to 1e8
+        np.testing.assert_allclose(np.asarray(pd.inverse), reference, rtol=1e-6, atol=1e-6 * np.abs(reference).max())
+        # A larger floor is the floor: the two negative eigenvalues go to it, the positive ones stay.
+        raised = make_positive_definite(jnp.asarray(matrix), floor=0.01)
+        np.testing.assert_allclose(np.linalg.eigvalsh(np.asarray(raised.matrix)), [0.01, 0.01, 0.5, 2.0], rtol=1e-9)
+
+
+def test_in_float32_eigenvalues_the_arithmetic_cannot_resolve_are_raised_to_its_resolution():
+    """A rank-2 Gauss–Newton-like ``2 JᵀJ`` in d = 4 has two zero eigenvalues, which float32's ``eigh`` returns
+    as ±rounding: they are raised to ``d · eps · λ_max`` (not the 1e-8 floor, far below float32's resolution at
+    λ_max ≈ 50), so the ball's recomputed eigenvalues stay positive."""
+    jac = np.random.default_rng(0).normal(size=(2, 4)) * 3.0
+    gn = 2.0 * jac.T @ jac
+    lam_max = np.linalg.eigvalsh(gn).max()
+    pd = make_positive_definite(jnp.asarray(gn, jnp.float32))
+    threshold = 4 * np.finfo(np.float32).eps * lam_max
+    assert int(pd.num_floored) == 2
+    recomputed = np.linalg.eigvalsh(np.asarray(pd.matrix, np.float64))
+    np.testing.assert_allclose(np.sort(recomputed)[:2], threshold, rtol=0.05)
+    np.testing.assert_allclose(np.sort(recomputed)[2:], np.linalg.eigvalsh(gn)[2:], rtol=1e-5)
+    assert float(jnp.min(jnp.linalg.eigvalsh(pd.matrix))) > 0 and np.all(np.isfinite(pd.inverse))
+
+
+def test_a_non_finite_estimate_counts_every_eigenvalue_as_floored():
+    pd = make_positive_definite(jnp.full((3, 3), jnp.nan))
+    assert int(pd.num_floored) == 3 and not np.any(np.isfinite(pd.matrix))
 
 
 @pytest.mark.parametrize(

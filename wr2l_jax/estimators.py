@@ -141,20 +141,38 @@ def smoothed_hessian(
     return jnp.triu(hessian) + jnp.triu(hessian, 1).T
 
 
-def make_positive_definite(hessian: jax.Array, *, relative_floor=1e-3, absolute_floor=1e-8) -> PositiveDefinite:
-    """Floor the eigenvalues of a symmetric ``[d, d]`` estimate so it can be inverted.
+def make_positive_definite(hessian: jax.Array, *, floor=1e-8, relative_floor=0.0) -> PositiveDefinite:
+    """Raise the eigenvalues of a symmetric ``[d, d]`` H0 that are below a floor, so it can be inverted.
 
-    Every eigenvalue below ``max(relative_floor · λ_max, absolute_floor)`` is raised to that floor, keeping the
-    eigenvectors. The Wasserstein term is minimal at φ0, so its true Hessian is positive semi-definite and negative
-    or tiny eigenvalues are estimation noise; the floor turns them into "weakly constrained" directions while
-    bounding the condition number by ``1 / relative_floor`` (the ellipsoid's longest axis is at most
-    ``relative_floor^{-1/2}`` times its shortest). The absolute floor keeps an all-zero estimate invertible.
+    Every eigenvalue below ``threshold = max(floor, relative_floor · |λ|_max, d · eps · |λ|_max)`` is raised to
+    ``threshold``, keeping the eigenvectors; every eigenvalue at or above it is kept as it is.
+
+    - ``floor`` is absolute, in the units of H0 in normalised coordinates: W per (relative change of φ)², W in the
+      bucket's (scaled) state units. ``½ · 1e-8 · x²`` is W at ``x`` along a floored direction, so the default
+      1e-8 leaves such a direction constrained only by the box (``√(2ε / 1e-8)`` is 1,400 relative units at ε = 0.01).
+      The exact (Gauss–Newton) H0 is positive semi-definite and keeps its spectrum: on walker2d's ``high`` set
+      its eigenvalues span 0.0012–58, where the earlier relative floor ``1e-3 · λ_max`` raised 8 of 20 and made
+      the weakest axis 6.9× shorter than the exact ball.
+    - Negative eigenvalues (a zero-order estimate is indefinite: Proposition 2 with few samples) are raised to
+      ``threshold`` too: that direction is then weakly constrained, bounded by the box.
+    - ``d · eps · |λ|_max`` (``eps`` of H0's dtype: 2.4e-6 relative for d = 20 in float32) is the guard the
+      arithmetic needs: eigenvalues below it are zero to ``eigh`` (numpy's ``matrix_rank`` tolerance), a PSD
+      matrix's rounding can make them slightly negative, and the ball recomputes the floored matrix's
+      eigenvalues (:func:`wr2l_jax.adversary.ball_metric`), which must stay positive.
+    - ``relative_floor`` (off by default) restores a condition-number bound ``1 / relative_floor`` for a noisy
+      zero-order estimate whose small positive eigenvalues are noise too (the ellipsoid's longest axis is then at
+      most ``relative_floor^{-1/2}`` times its shortest).
+
+    ``num_floored`` counts the eigenvalues raised; a non-finite H0 has non-finite eigenvalues, gives a non-finite
+    matrix and counts all ``d`` as floored.
     """
     eigenvalues, vectors = jnp.linalg.eigh(0.5 * (hessian + hessian.T))
-    floor = jnp.maximum(relative_floor * jnp.max(eigenvalues), absolute_floor)
-    floored = jnp.maximum(eigenvalues, floor)
+    scale = jnp.max(jnp.abs(eigenvalues))
+    resolution = eigenvalues.shape[0] * jnp.finfo(eigenvalues.dtype).eps
+    threshold = jnp.maximum(floor, jnp.maximum(relative_floor, resolution) * scale)
+    raised = jnp.maximum(eigenvalues, threshold)
     return PositiveDefinite(
-        matrix=(vectors * floored) @ vectors.T,
-        inverse=(vectors / floored) @ vectors.T,
-        num_floored=jnp.sum(eigenvalues < floor),
+        matrix=(vectors * raised) @ vectors.T,
+        inverse=(vectors / raised) @ vectors.T,
+        num_floored=jnp.sum(~(eigenvalues >= threshold)),
     )
