@@ -1,20 +1,48 @@
 # Every target installs what it needs first, so each works on a fresh clone.
+# Installs come from uv.lock (exact versions for Python 3.11 and 3.12); uv itself is bootstrapped into .tools/.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+UV_VERSION := 0.13.15
+TOOLS := .tools
+UV := $(TOOLS)/bin/uv
+# Never download a Python: the machine's own interpreter builds the venv.
+UV_ENV := UV_PYTHON_DOWNLOADS=never UV_PROJECT_ENVIRONMENT=$(VENV)
 ENV ?= hopper
 ARGS ?=
 
-.PHONY: install test train bench campaign lint clean
+.PHONY: install lock check-stack check-latest device-wheels test train bench campaign lint clean
 
-$(STAMP): pyproject.toml
-	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev]"
+$(UV):
+	$(PYTHON) -m venv $(TOOLS)
+	$(TOOLS)/bin/python -m pip install -q uv==$(UV_VERSION)
+
+# --locked: refuse (rather than re-resolve) when pyproject.toml changed without `make lock`.
+$(STAMP): pyproject.toml uv.lock | $(UV)
+	$(UV_ENV) $(UV) sync --locked --extra dev --python $(PYTHON)
 	touch $(STAMP)
 
 install: $(STAMP)
+
+# Update the lock deliberately: the newest versions pyproject.toml admits, for both Pythons.
+lock: $(UV)
+	UV_PYTHON_DOWNLOADS=never $(UV) lock --upgrade --python $(PYTHON)
+
+# Every task builds (mjx.put_model) and the cart-pole and hopper step, MJX against CPU MuJoCo: about a minute.
+check-stack: $(STAMP)
+	JAX_PLATFORMS=cpu $(PY) -m wr2l_jax.stack_check --step cartpole hopper
+
+# What a future `make lock` would break: the newest allowed versions in a throw-away venv, the same quick check.
+check-latest: $(UV)
+	rm -rf $(TOOLS)/latest
+	UV_PYTHON_DOWNLOADS=never $(UV) venv -q --python $(PYTHON) $(TOOLS)/latest
+	$(UV) pip install -q --python $(TOOLS)/latest/bin/python --resolution highest .
+	JAX_PLATFORMS=cpu $(TOOLS)/latest/bin/python -m wr2l_jax.stack_check --step cartpole hopper
+
+# Wheels for the GPU machine (Python 3.12, its own jax), at the lock's versions: see .ci/device_wheels.sh.
+device-wheels: $(UV)
+	UV=$(UV) bash .ci/device_wheels.sh
 
 test: $(STAMP)
 	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile tests $(ARGS)
@@ -33,4 +61,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check wr2l_jax tests experiments
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) $(TOOLS) build *.egg-info

@@ -5,9 +5,14 @@ The research entry points, imported on first use (``import wr2l_jax`` stays chea
     from wr2l_jax import make_train, preset
     train = make_train(preset("cartpole", "smoke"))      # train(key, epsilon=None, hyper=None) -> (state, metrics)
     state, metrics = jax.jit(jax.vmap(train))(keys)       # seeds in one program
+
+On a CPU-only machine importing the package keeps JAX to one core (:mod:`wr2l_jax.cpu_safety`: XLA:CPU's thread
+pool can otherwise deadlock on vmapped programs); ``WR2L_CPU_PIN=off`` before the import keeps every core.
 """
 
 import importlib
+
+from wr2l_jax import cpu_safety
 
 __version__ = "0.1.0"
 
@@ -19,6 +24,8 @@ _EXPORTS = {
     "evaluate": "wr2l_jax.evaluation",
 }
 __all__ = sorted(_EXPORTS)
+
+cpu_safety.apply()
 
 
 def __getattr__(name: str):
