@@ -13,6 +13,10 @@ import difflib
 from collections.abc import Mapping
 from typing import Any
 
+# The tasks a config's ``env`` may name. Kept here, in a module that imports nothing heavy, so that the command
+# line's parser can offer them without importing JAX (``wr2l_jax.envs`` re-exports them as ``TASK_NAMES``).
+TASK_NAMES = ("cartpole", "cartpole_discrete", "inverted_pendulum", "hopper", "walker2d", "halfcheetah")
+
 
 def paths(obj: Any, prefix: str = "") -> list[str]:
     """Every settable dotted path under ``obj`` (leaves only; a mapping counts as one leaf)."""
@@ -22,6 +26,16 @@ def paths(obj: Any, prefix: str = "") -> list[str]:
     for field in dataclasses.fields(obj):
         out += paths(getattr(obj, field.name), f"{prefix}{field.name}.")
     return out
+
+
+def get(obj: Any, path: str) -> Any:
+    """The value at dotted ``path`` in ``obj`` (a mapping level takes the rest of the path as one key: ``phi0``)."""
+    keys = path.split(".")
+    while keys:
+        if isinstance(obj, Mapping):
+            return obj.get(".".join(keys))
+        obj, keys = getattr(obj, keys[0]), keys[1:]
+    return obj
 
 
 def _unknown(path: str, obj: Any) -> ValueError:

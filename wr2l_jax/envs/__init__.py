@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
+from wr2l_jax.config_paths import TASK_NAMES
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import ParamEntry, Parameterization, ParamSpec
 
 __all__ = ["EnvState", "Task", "ParamEntry", "ParamSpec", "Parameterization", "make", "TASK_NAMES"]
-
-TASK_NAMES = ("cartpole", "cartpole_discrete", "inverted_pendulum", "hopper", "walker2d", "halfcheetah")
 
 
 def make(name: str, **kwargs) -> Task:
