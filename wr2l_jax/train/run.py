@@ -12,6 +12,8 @@ Run directory::
 A non-finite metric or parameter stops the run with a clear message before anything of that chunk is saved, so
 the last checkpoint stays the last good state. ``--resume`` continues from the last checkpoint; because outer
 iteration ``i`` draws from ``fold_in(key, i)``, a resumed run ends exactly where an uninterrupted one would.
+Ctrl-C stops a run at once, also inside a compile (:mod:`wr2l_jax.train.progress`), with one line that says how to
+continue it; a chunk's files are written whole before it stops.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import dataclasses
 import json
 import math
 import os
+import shlex
 import sys
 import time
 import warnings
@@ -34,13 +37,92 @@ from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
-from wr2l_jax.train.config import TrainConfig
+from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax.train import algorithms
+from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.plots import plot_run
+from wr2l_jax.train.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
 
 
 class NonFiniteError(RuntimeError):
     """Training produced a NaN or infinity; the run directory keeps the last good checkpoint."""
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped training; the message (already printed) says where, and how to continue."""
+
+
+def load_config(run_dir: str) -> TrainConfig:
+    """The TrainConfig in run directory ``run_dir``'s ``config.json``. A file that is missing, not JSON or not a
+    config raises a ``ValueError`` that names it and, where it can tell, the field and what is wrong with it."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.isfile(path):
+        raise ValueError(f"{run_dir} is not a run directory: no config.json (make one with `wr2l train --out DIR`)")
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path}: not valid JSON ({err})") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: cannot be read ({err})") from None
+    try:
+        return TrainConfig.from_json(data)
+    except Exception as err:  # a wrong value makes the constructors raise anything from KeyError to TypeError
+        raise ValueError(f"{path}: {_config_fault(data, err)}") from None
+
+
+def _config_fault(data: Any, err: Exception) -> str:
+    """What is wrong with ``data``, a config.json that ``TrainConfig.from_json`` rejected with ``err``."""
+    if not isinstance(data, dict):
+        return f"expected a JSON object of config fields, got {type(data).__name__}"
+    for name, allowed in (("env", TASK_NAMES), ("algo", tuple(algorithms.ALGORITHMS))):
+        value = data.get(name, getattr(TrainConfig, name))
+        if value not in allowed:
+            return f"field {name} = {value!r}: allowed: {', '.join(allowed)}"
+    try:  # every field of a preset of the same task and algorithm has its proper JSON kind
+        reference = preset(data.get("env", TrainConfig.env), "smoke", algo=data.get("algo", TrainConfig.algo))
+        misfit = _misfit(data, json.loads(reference.dumps()), "")  # as config.json holds it: tuples are lists
+    except Exception:  # no reference to hold it against: say what the constructors said
+        misfit = None
+    if misfit:
+        return misfit
+    if isinstance(err, KeyError):
+        return f"field {err.args[0]}: missing"
+    if isinstance(err, ValueError):  # a dataclass's own check: "name = value; allowed: ..."
+        return str(err)
+    return f"not a config of `wr2l train` ({type(err).__name__}: {err})"
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true or false"
+    if isinstance(value, int | float):  # JSON writes 5.0 as 5: integers and floats are one kind here
+        return "a number"
+    return {str: "a string", list: "a list", dict: "an object"}.get(type(value), type(value).__name__)
+
+
+def _misfit(given: Any, reference: Any, path: str) -> str | None:
+    """The first field of ``given`` whose JSON kind differs from ``reference``'s, as ``field X = V: expected
+    ...``; None if every field fits. Null on either side fits (optional fields), and so do unknown ``phi0`` names
+    (the config's own check names them)."""
+    if isinstance(reference, dict) and isinstance(given, dict):
+        for key, value in given.items():
+            name = f"{path}.{key}" if path else key
+            if path == "phi0":
+                found = None if _kind(value) == "a number" else f"field {name} = {value!r}: expected a number"
+            elif key not in reference:
+                found = f"field {name}: unknown; allowed: {', '.join(reference)}"
+            else:
+                found = _misfit(value, reference[key], name)
+            if found:
+                return found
+        return None
+    if given is None or reference is None or _kind(given) == _kind(reference):
+        return None
+    if path == "params" and isinstance(given, str | list):  # a named set or a list of names
+        return None
+    return f"field {path} = {given!r}: expected {_kind(reference)}"
 
 
 def _host(metrics: dict) -> list[dict[str, Any]]:
@@ -152,8 +234,7 @@ def _write_tensorboard(writer: SummaryWriter, rows: list[dict], names) -> None:
 
 
 def _say(progress: bool, message: str) -> None:
-    if progress:
-        tqdm.write(f"[wr2l {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr)
+    say(message, progress)
 
 
 def _shape_config(config: TrainConfig) -> TrainConfig:
@@ -171,8 +252,7 @@ def _open_runs(configs: list[TrainConfig], out_dirs: list[str], resume: bool) ->
         if resume:
             if not os.path.exists(path):
                 raise ValueError(f"--resume: no config.json in {run.path}; start the run without --resume")
-            with open(path) as f:
-                config = TrainConfig.from_json(json.load(f))
+            config = load_config(run.path)
         elif run.checkpoints.latest_step() is not None:
             raise ValueError(f"{run.path} already holds a run; pass --resume to continue it or choose another --out")
         else:
@@ -248,50 +328,98 @@ def train_runs(
     numbers up to float reassociation); returns their summaries. ``resume`` continues runs whose last
     checkpoints are at the same outer iteration."""
     runs, configs = _open_runs(list(configs), list(out_dirs), resume)
-    n, config = len(runs), configs[0]
+    n = len(runs)
     if n > 1 and mesh is not None and mesh.size > 1:
         raise ValueError(
             f"{n} runs trained together on a mesh of {mesh.size} devices; allowed: one run per "
             f"program when splitting over devices, or one device for runs trained together"
         )
-    trainer = make_train(config, mesh)
-    vectorize = (lambda f: f) if n == 1 else jax.vmap
+    try:
+        return _train(runs, configs, resume, progress, mesh)
+    except KeyboardInterrupt:
+        raise _interrupted(runs) from None
+
+
+def _interrupted(runs: list[RunDir]) -> TrainingInterrupted:
+    """Say where Ctrl-C stopped the runs (their last checkpoint) and how to continue them; the error to raise."""
+    outer = runs[0].checkpoints.latest_step() or 0
+    commands = ", ".join(f"`wr2l train --out {shlex.quote(run.path)} --resume`" for run in runs)
+    message = f"interrupted at outer iteration {outer}; continue with {commands}"
+    sys.stdout.flush()
+    print(f"wr2l: {message}", file=sys.stderr, flush=True)
+    return TrainingInterrupted(message)
+
+
+def _ready(fn, *args):
+    """``fn(*args)`` with its result computed (for :func:`interruptible`: the wait happens in the worker)."""
+    return jax.block_until_ready(fn(*args))
+
+
+def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, progress: bool):
+    """The stacked initial TrainerState of the runs: bucket, H0 and the PPO worlds' resets."""
+    config, n = configs[0], len(configs)
     keys = _stack([jax.random.PRNGKey(c.seed) for c in configs])
     epsilons = _stack([jnp.asarray(c.wr2l.epsilon, jnp.float32) for c in configs])
-    t_start = time.perf_counter()
-    _say(
-        progress,
+    what = (
         f"{config.algo} {config.env}: {n} run(s); collecting the bucket"
         f"{' and estimating H0 (' + config.wr2l.hessian + ')' if trainer.algorithm.uses_ball else ''}, "
-        f"resetting {config.ppo.static.num_envs} worlds",
+        f"resetting {config.ppo.static.num_envs} worlds"
     )
-    state = jax.block_until_ready(jax.jit(vectorize(trainer.init))(keys, epsilons))
-    _say(progress, f"initialised in {time.perf_counter() - t_start:.1f} s")
-    rows: list[list[dict]] = [[] for _ in runs]
+    with phase(what, progress, short=f"{config.algo} {config.env}: initialising"):
+        init = interruptible(jax.jit(vectorize(trainer.init)).lower(keys, epsilons).compile)
+        return interruptible(_ready, init, keys, epsilons)
+
+
+def _restore(trainer: Trainer, runs: list[RunDir], state, resume: bool, progress: bool):
+    """The state to start from (the runs' last checkpoint with ``resume``) and the metric rows up to it."""
+    n, total = len(runs), trainer.config.outer_iterations
     steps = {run.checkpoints.latest_step() for run in runs}
-    if resume and steps != {None}:
-        if len(steps) > 1:
-            raise ValueError(
-                f"--resume: the runs' last checkpoints are at different outer iterations {sorted(steps)};"
-                " allowed: runs resumed together from the same one (resume the others separately)"
-            )
-        (step,) = steps
-        template = _unstack(state, n)
-        state = _stack([trainer.place(restore_checkpoint(run.path, t)) for run, t in zip(runs, template, strict=True)])
-        rows = [run.keep_metrics_until(int(step)) for run in runs]
-    elif not resume:
+    if not resume or steps == {None}:
         for run in runs:
-            run.keep_metrics_until(0)
-    _report_balls(trainer, _unstack(state, n), runs, progress)
-    _say(progress, f"compiling the training chunk ({config.chunk} outer iteration(s) per call)")
-    compile_start = time.perf_counter()
-    chunk_fn = jax.jit(vectorize(trainer.train_chunk)).lower(state).compile()
-    compile_s = time.perf_counter() - compile_start
+            if resume:
+                _say(progress, f"resuming {run.path} at outer iteration 0 of {total} (no checkpoint yet)")
+        # From the start: metric lines of an earlier start that saved no checkpoint go.
+        return state, [run.keep_metrics_until(0) for run in runs]
+    if len(steps) > 1:
+        raise ValueError(
+            f"--resume: the runs' last checkpoints are at different outer iterations {sorted(steps)};"
+            " allowed: runs resumed together from the same one (resume the others separately)"
+        )
+    (step,) = steps
+    template = _unstack(state, n)
+    state = _stack([trainer.place(restore_checkpoint(run.path, t)) for run, t in zip(runs, template, strict=True)])
+    for run in runs:
+        _say(progress, f"resuming {run.path} at outer iteration {step} of {total}")
+    return state, [run.keep_metrics_until(int(step)) for run in runs]
+
+
+def _compile_chunk(trainer: Trainer, state, vectorize, progress: bool):
+    """The compiled ``train_chunk`` for ``state`` and the seconds its compile took."""
+    start = time.perf_counter()
+    what = f"compiling the training chunk ({trainer.config.chunk} outer iteration(s) per call)"
+    with phase(what, progress, short="compiling the training chunk"):
+        chunk_fn = interruptible(jax.jit(vectorize(trainer.train_chunk)).lower(state).compile)
+    compile_s = time.perf_counter() - start
     _say(progress, f"compiled in {compile_s:.1f} s")
-    writers = [SummaryWriter(run.file("tb")) for run in runs]
-    names = trainer.parameterization.names
+    return chunk_fn, compile_s
+
+
+def _train(runs: list[RunDir], configs: list[TrainConfig], resume: bool, progress: bool, mesh: Mesh | None):
+    n, config = len(runs), configs[0]
+    with phase(f"{config.algo} {config.env}: building the trainer", progress):
+        trainer = make_train(config, mesh)
+    vectorize = (lambda f: f) if n == 1 else jax.vmap
+    t_start = time.perf_counter()
+    state = _initial_state(trainer, configs, vectorize, progress)
+    _say(progress, f"initialised in {time.perf_counter() - t_start:.1f} s")
+    state, rows = _restore(trainer, runs, state, resume, progress)
+    _report_balls(trainer, _unstack(state, n), runs, progress)
     total = config.outer_iterations
     outer = lambda s: int(np.asarray(s.outer).reshape(-1)[0])  # noqa: E731
+    # A finished run that is resumed only writes its summary again: nothing to compile.
+    chunk_fn, compile_s = _compile_chunk(trainer, state, vectorize, progress) if outer(state) < total else (None, 0.0)
+    writers = [SummaryWriter(run.file("tb")) for run in runs]
+    names = trainer.parameterization.names
     bar = tqdm(
         total=total,
         initial=outer(state),
@@ -303,7 +431,7 @@ def train_runs(
     try:
         while outer(state) < total:
             t0 = time.perf_counter()
-            new_state, metrics = chunk_fn(state)
+            new_state, metrics = interruptible(_ready, chunk_fn, state)
             per_run = [_host(m) for m in _unstack(metrics, n)]
             elapsed = time.perf_counter() - t0
             wall_train += elapsed
@@ -313,18 +441,21 @@ def train_runs(
                 except NonFiniteError as err:
                     raise NonFiniteError(f"{run.path}: {err}") from None
             state = new_state
-            for i, (run, s, chunk_rows) in enumerate(zip(runs, _unstack(state, n), per_run, strict=True)):
-                for r in chunk_rows:
-                    r["wall_s"] = elapsed / len(chunk_rows)
-                    simulated = config.env_steps_per_outer + r.get("adversary_env_steps", 0) + trainer.eval_env_steps
-                    r["env_steps_per_s"] = n * config.env_steps_per_outer / r["wall_s"]
-                    r["simulated_steps_per_s"] = n * simulated / r["wall_s"]
-                run.append_metrics(chunk_rows)
-                run.checkpoints.save(int(s.outer), args=ocp.args.StandardSave(_leaves_to_save(s)))
-                run.checkpoints.wait_until_finished()
-                _write_tensorboard(writers[i], chunk_rows, names)
-                _warn_outside_ball(chunk_rows, run, warned, progress)
-                rows[i] += chunk_rows
+            with deferred_interrupt():  # a chunk's metrics, checkpoint and logs are written whole
+                for i, (run, s, chunk_rows) in enumerate(zip(runs, _unstack(state, n), per_run, strict=True)):
+                    for r in chunk_rows:
+                        r["wall_s"] = elapsed / len(chunk_rows)
+                        simulated = (
+                            config.env_steps_per_outer + r.get("adversary_env_steps", 0) + trainer.eval_env_steps
+                        )
+                        r["env_steps_per_s"] = n * config.env_steps_per_outer / r["wall_s"]
+                        r["simulated_steps_per_s"] = n * simulated / r["wall_s"]
+                    run.append_metrics(chunk_rows)
+                    run.checkpoints.save(int(s.outer), args=ocp.args.StandardSave(_leaves_to_save(s)))
+                    run.checkpoints.wait_until_finished()
+                    _write_tensorboard(writers[i], chunk_rows, names)
+                    _warn_outside_ball(chunk_rows, run, warned, progress)
+                    rows[i] += chunk_rows
             last = per_run[0][-1]
             bar.set_postfix(
                 R0=f"{last['return_nominal']:.1f}",
