@@ -14,22 +14,21 @@ import dataclasses
 import json
 import os
 
-from wr2l_jax.envs import TASK_NAMES
+from wr2l_jax.cli.common import epsilon
+from wr2l_jax.config_paths import TASK_NAMES
 
 
 def _config(args: argparse.Namespace):
-    from wr2l_jax.train.config import TrainConfig, preset
+    from wr2l_jax.train.config import preset
+    from wr2l_jax.train.run import load_config
 
     if os.path.isdir(args.target):
-        path = os.path.join(args.target, "config.json")
-        if not os.path.exists(path):
+        if not os.path.exists(os.path.join(args.target, "config.json")):
             raise ValueError(
                 f"{args.target} is not a run directory: no config.json; allowed: a run directory or "
                 f"one of {', '.join(TASK_NAMES)}"
             )
-        with open(path) as f:
-            config = TrainConfig.from_json(json.load(f))
-        return dataclasses.replace(config, algo="wr2l")
+        return dataclasses.replace(load_config(args.target), algo="wr2l")
     if args.target not in TASK_NAMES:
         raise ValueError(f"{args.target!r} is neither a run directory nor a task; allowed: {', '.join(TASK_NAMES)}")
     overrides = {"seed": args.seed} | ({"params": args.params} if args.params else {})
@@ -95,7 +94,7 @@ def cmd_ball(args: argparse.Namespace) -> int:
 def add_ball(sub) -> None:
     p = sub.add_parser("ball", help="what a Wasserstein ball of radius epsilon reaches, in parameter units")
     p.add_argument("target", metavar="ENV_OR_RUN", help="a task name or a run directory")
-    p.add_argument("--epsilon", type=float, nargs="+", default=None, help="radii (default: the config's)")
+    p.add_argument("--epsilon", type=epsilon, nargs="+", default=None, help="radii ε ≥ 0 (default: the config's)")
     p.add_argument(
         "--preset",
         default="paper",

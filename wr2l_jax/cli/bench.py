@@ -7,7 +7,7 @@ import json
 import os
 import shlex
 
-from wr2l_jax.bench.cpu_pipeline import GYM_IDS
+from wr2l_jax.config_paths import TASK_NAMES
 
 
 def _command(args: argparse.Namespace) -> str:
@@ -24,6 +24,10 @@ def _command(args: argparse.Namespace) -> str:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     # Imported here so that `wr2l --help` and the other commands do not pay for JAX and the tasks.
+    from wr2l_jax.bench.cpu_pipeline import GYM_IDS
+
+    if args.env is not None and args.env not in GYM_IDS:
+        raise ValueError(f"--env {args.env}: no Gymnasium twin to compare with; allowed: {', '.join(GYM_IDS)}")
     from wr2l_jax.bench.harness import bench_config, format_table, run_bench
 
     cfg = bench_config(args.env, quick=args.quick, batch=args.batch)
@@ -47,8 +51,8 @@ def add_bench(sub) -> None:
     p.add_argument(
         "--env",
         default=None,
-        choices=sorted(GYM_IDS),
-        help="task trained and evaluated (default hopper; cartpole with --quick)",
+        choices=TASK_NAMES,
+        help="task trained and evaluated, one with a Gymnasium twin (default hopper; cartpole with --quick)",
     )
     p.add_argument("--batch", type=int, default=None, help="training batch (parallel worlds) instead of the preset's")
     p.set_defaults(func=cmd_bench)

@@ -9,11 +9,13 @@ Writes ``eval.json``, ``eval.csv`` and ``eval.png`` (formats: :mod:`wr2l_jax.eva
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
+from collections import Counter
 
-from wr2l_jax import sharding
+from wr2l_jax.cli.common import add_devices_option, preset_of
 
 
 def _systems_builder(args: argparse.Namespace):
@@ -46,19 +48,46 @@ def _systems_builder(args: argparse.Namespace):
     return lambda task, phi0: random_systems(task, args.random, set_name, scale, args.systems_seed, phi0)
 
 
+def run_labels(configs: list, paths: list[str]) -> list[str]:
+    """Each run's label, ``algorithm setting seed S`` (``wr2l ε=0.01 seed 0``), with what tells apart runs that
+    would share one: their preset or budget (``wr2l ε=0.01 smoke seed 0``), else their directory's name, else
+    its path."""
+    from wr2l_jax.evaluation.runs import algo_label
+
+    def tell(labels: list[str], extra) -> list[str]:
+        counts = Counter(labels)
+        return [
+            extra(c, path, label) if counts[label] > 1 else label
+            for c, path, label in zip(configs, paths, labels, strict=True)
+        ]
+
+    labels = tell(
+        [f"{algo_label(c)} seed {c.seed}" for c in configs],
+        lambda c, _, __: f"{algo_label(c)} {preset_of(c)} seed {c.seed}",
+    )
+    named = tell(labels, lambda _, path, label: f"{label} ({os.path.basename(os.path.normpath(path))})")
+    if len(set(named)) == len(named):
+        return named
+    return tell(labels, lambda _, path, label: f"{label} ({os.path.abspath(path)})")
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
+    from wr2l_jax import sharding
+
     sharding.initialize_distributed()  # before anything touches a device
     import jax
 
     from wr2l_jax.evaluation.report import plot_systems, series_of, write_csv, write_json
     from wr2l_jax.evaluation.runs import evaluate_runs, load_run
+    from wr2l_jax.train.run import load_config
 
     build = _systems_builder(args)
     for name in ("episodes", "max_steps"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} = {getattr(args, name)}; allowed: an integer >= 1")
     mesh = sharding.make_mesh(args.devices)
-    runs = [load_run(path) for path in args.runs]
+    labels = run_labels([load_config(path) for path in args.runs], args.runs)  # a broken config.json named first
+    runs = [dataclasses.replace(load_run(path), label=label) for path, label in zip(args.runs, labels, strict=True)]
     out = args.out or os.path.join(args.runs[0], "eval")
     os.makedirs(out, exist_ok=True)
     t0 = time.perf_counter()
@@ -73,6 +102,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
         mesh=mesh,
     )
     wall = time.perf_counter() - t0
+    for e, run in zip(evaluations, runs, strict=True):
+        e.meta["label"] = run.label  # the evaluation's meta labels a run by its config alone
     env = runs[0].config.env
     write_json(os.path.join(out, "eval.json"), evaluations, env=env, episodes=args.episodes, max_steps=args.max_steps)
     write_csv(os.path.join(out, "eval.csv"), evaluations)
@@ -125,5 +156,5 @@ def add_eval(sub) -> None:
     p.add_argument("--chunk-size", type=int, default=None, help="systems per compiled chunk (default: ~8k worlds)")
     p.add_argument("--seed", type=int, default=0, help="seed of the episodes' resets (common to every system)")
     p.add_argument("--out", default=None, help="output directory (default RUN_DIR/eval of the first run)")
-    sharding.add_devices_option(p)
+    add_devices_option(p)
     p.set_defaults(func=cmd_eval)

@@ -12,8 +12,10 @@ import sys
 def cmd_export(args: argparse.Namespace) -> int:
     # Imported here so that `wr2l --help` and the other commands do not pay for JAX and the tasks.
     from wr2l_jax.evaluation.runs import load_run
+    from wr2l_jax.train.run import load_config
     from wr2l_jax.transfer import run_policy
 
+    load_config(args.run)  # a missing or broken config.json named before anything is built
     out = args.out or os.path.join(args.run, "policy.npz")
     policy = run_policy(load_run(args.run))
     policy.save(out)
@@ -68,6 +70,7 @@ def _difference(label: str, jax_episodes, gym) -> str:
 def cmd_play(args: argparse.Namespace) -> int:
     from wr2l_jax.evaluation.runs import load_run
     from wr2l_jax.gym_twin import VideoError, model_with, record_video
+    from wr2l_jax.train.run import load_config
     from wr2l_jax.transfer import gym_episodes, mjx_episodes, run_policy
 
     for name, low in (("episodes", 1), ("seed", 0)):
@@ -76,6 +79,7 @@ def cmd_play(args: argparse.Namespace) -> int:
     if args.video and not args.gym:
         raise ValueError("--video records Gymnasium's rendering; allowed: --video with --gym")
     phi = dict(parse_phi(t) for t in args.phi)
+    load_config(args.run)  # a missing or broken config.json named before anything is built
     run = load_run(args.run)
     values = {**run.phi0, **phi}
     policy = run_policy(run)

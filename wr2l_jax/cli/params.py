@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from wr2l_jax.envs import TASK_NAMES, make
+from wr2l_jax.config_paths import TASK_NAMES
 
 
 def _params_rows(task, set_name: str | None) -> list[dict]:
@@ -29,6 +29,8 @@ def format_params_table(task, set_name: str | None = None) -> str:
 
 
 def cmd_params(args: argparse.Namespace) -> int:
+    from wr2l_jax.envs import make
+
     task = make(args.env)
     if args.json:
         print(json.dumps(_params_rows(task, args.set), indent=2))
