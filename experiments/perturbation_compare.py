@@ -70,10 +70,8 @@ def compare_run(
 
         @jax.jit
         def one(key, state=state, trainer=trainer, score=score):
-            # One measured W for Phase I's constraint and the reported W: each build simulates the bucket at φ0.
-            wasserstein = trainer.wasserstein(state.bucket)
-            adversary = trainer.phase_one(state, key, wasserstein)
-            return adversary.x, score(adversary.x, jax.random.fold_in(key, 10_000)), wasserstein(adversary.x)
+            adversary = trainer.phase_one(state, key)  # W measured at its result: adversary.measured
+            return adversary.x, score(adversary.x, jax.random.fold_in(key, 10_000)), adversary.measured
 
         xs, returns, measured = jax.vmap(one)(jax.random.split(jax.random.PRNGKey(1), repeats))
         phi = np.asarray(jax.vmap(trainer.coords.to_physical)(xs))  # [repeats, d]

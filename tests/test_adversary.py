@@ -11,7 +11,6 @@ import scipy.optimize
 from wr2l_jax.adversary import (
     AdversaryConfig,
     WassersteinBall,
-    _return_gradient,
     adversary_step,
     ball_metric,
     box_constrained_target,
@@ -19,6 +18,7 @@ from wr2l_jax.adversary import (
     feasible_fraction,
     initial_state,
     phase_one,
+    return_gradient,
     search_direction,
 )
 from wr2l_jax.coords import Coords
@@ -125,7 +125,7 @@ def test_ball_perturbation_maps_the_sphere_onto_the_ellipsoid_and_recovers_the_g
     f = lambda x: slope @ x + 3.0  # linear: the antithetic estimate is exact in any metric
     for perturbation in ("isotropic", "ball"):
         config = AdversaryConfig(epsilon=EPSILON, sigma=0.3, num_samples=64, perturbation=perturbation)
-        grad = _return_gradient(f, jnp.array([0.01, 0.0, -0.02]), jax.random.PRNGKey(1), ball, config)
+        grad = return_gradient(f, jnp.array([0.01, 0.0, -0.02]), jax.random.PRNGKey(1), ball, config)
         # Exact up to the sample average of u uᵀ, which is not I at 32 pairs: compare through that average.
         assert float(jnp.dot(grad, slope) / (jnp.linalg.norm(grad) * jnp.linalg.norm(slope))) > 0.8, perturbation
 
@@ -207,7 +207,9 @@ def test_degenerate_cases_are_finite():
     state = phase_one(constant, ball, x, jax.random.PRNGKey(0), AdversaryConfig(epsilon=EPSILON, num_samples=4))
     assert int(state.iteration) == 1 and float(state.step_size) == 0.0
     np.testing.assert_array_equal(state.x, x)
-    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(state))
+    # Without a measured W nothing is measured: that field is NaN by definition, every other one finite.
+    assert np.isnan(state.measured)
+    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(state.replace(measured=0.0)))
     # ε = 0 pins the adversary at the reference; a nearly singular H0 is floored and stays finite.
     zero_ball = phase_one(sampled_toy_objective, ball, jnp.zeros(3), jax.random.PRNGKey(0), AdversaryConfig(0.0))
     np.testing.assert_array_equal(zero_ball.x, jnp.zeros(3))

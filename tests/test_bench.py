@@ -41,7 +41,10 @@ def test_training_steps_fractions_and_ratios(bench):
     c = t["config"]
     steps = t["env_steps_per_outer"]
     assert steps["ppo"] == c["ppo_iterations"] * c["batch"] * c["num_steps"]
-    per_iteration = (c["grad_samples"] + c["step_sizes"] + 2) * c["episodes"] * c["episode_steps"]
+    # Two batched passes per Phase I iteration (gradient samples + x; x + line-search candidates), the shorter
+    # padded to the longer: every point simulated is counted.
+    width = max(c["grad_samples"], c["step_sizes"]) + 1
+    per_iteration = 2 * width * c["episodes"] * c["episode_steps"]
     assert steps["adversary"] == t["adversary_iterations_run"] * per_iteration > 0
     assert steps["nominal_eval"] == c["episodes"] * c["episode_steps"]
     assert steps["total"] == steps["ppo"] + steps["adversary"] + steps["nominal_eval"]

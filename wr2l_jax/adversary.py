@@ -35,7 +35,8 @@ from wr2l_jax.estimators import (
     PositiveDefinite,
     check_sample_config,
     concrete_float,
-    smoothed_value_and_gradient,
+    gradient_from_values,
+    gradient_points,
 )
 from wr2l_jax.sharding import shard_batch
 
@@ -140,6 +141,7 @@ class AdversaryState:
       grad_norm: ``[]`` ‖g‖ of the last gradient estimate (``inf`` before the first).
       step_size: ``[]`` α of the last step (0: no step satisfied Armijo, or no descent direction).
       wasserstein: ``[]`` ½ δᵀH0δ at ``x``.
+      measured: ``[]`` W measured at ``x`` on the bucket (NaN when Phase I was given no measured W).
       iteration: ``[]`` int32 iterations done.
     """
 
@@ -148,6 +150,7 @@ class AdversaryState:
     grad_norm: jax.Array
     step_size: jax.Array
     wasserstein: jax.Array
+    measured: jax.Array
     iteration: jax.Array
 
 
@@ -236,6 +239,28 @@ def search_direction(grad: jax.Array, x: jax.Array, ball: WassersteinBall, epsil
     return box_constrained_target(grad, ball, epsilon) - x
 
 
+def _probe(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon, max_probes) -> tuple[jax.Array, ...]:
+    """``([] t, [] W(x + p))``: the largest ``t ∈ [0, 1]`` found with ``W(x + t·p) ≤ ε`` in at most ``max_probes``
+    measurements (traced: 1 measures ``x + p`` alone), and W at the first probe, ``x + p``. The full step is probed
+    first; then bisection keeps the feasible end. One ``while_loop``, one bucket simulation per probe."""
+
+    def unresolved(carry):
+        i, low, high, _ = carry
+        return (i < max_probes) & (low < high)
+
+    def probe(carry):
+        i, low, high, first = carry
+        t = jnp.where(i == 0, 1.0, 0.5 * (low + high)).astype(x.dtype)
+        w = wasserstein(x + t * direction)
+        feasible = w <= epsilon
+        first = jnp.where(i == 0, w.astype(x.dtype), first)
+        return i + 1, jnp.where(feasible, t, low), jnp.where(feasible, high, t), first
+
+    zero, one, nan = jnp.zeros((), x.dtype), jnp.ones((), x.dtype), jnp.full((), jnp.nan, x.dtype)
+    _, low, _, first = jax.lax.while_loop(unresolved, probe, (jnp.zeros((), jnp.int32), zero, one, nan))
+    return low, first
+
+
 def feasible_fraction(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon, max_halvings: int):
     """``[]`` the largest t ∈ [0, 1] found with ``W(x + t·p) ≤ ε``, ``x`` and ``p`` ``[d]``.
 
@@ -243,37 +268,7 @@ def feasible_fraction(wasserstein: Constraint, x: jax.Array, direction: jax.Arra
     of bisection keep the feasible end, so the returned t has been measured feasible. ``W(x) ≤ ε`` is assumed
     (t = 0); a probe whose W is NaN counts as infeasible.
     """
-
-    def unresolved(carry):
-        i, low, high = carry
-        return (i <= max_halvings) & (low < high)
-
-    def probe(carry):
-        i, low, high = carry
-        t = jnp.where(i == 0, 1.0, 0.5 * (low + high)).astype(x.dtype)
-        feasible = wasserstein(x + t * direction) <= epsilon
-        return i + 1, jnp.where(feasible, t, low), jnp.where(feasible, high, t)
-
-    zero, one = jnp.zeros((), x.dtype), jnp.ones((), x.dtype)
-    _, low, _ = jax.lax.while_loop(unresolved, probe, (jnp.zeros((), jnp.int32), zero, one))
-    return low
-
-
-def _line_search(f, x, direction, slope, config: AdversaryConfig):
-    """Largest α ∈ {1, β, β², ...} with ``f(x + αp) ≤ f(x) + c1 α gᵀp``; all candidates in one batched call.
-
-    Returns ``(α, f(x + αp))``; α = 0 when no candidate passes or ``p`` is not a descent direction. The
-    Wolfe curvature condition is not checked: it would need a fresh zero-order gradient at every candidate, and
-    backtracking from α = 1 already rules out steps that are too short.
-    """
-    alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=x.dtype)
-    points = shard_batch(jnp.concatenate([x[None], x + alphas[:, None] * direction]))
-    values = jax.vmap(f)(points)
-    current, trial = values[0], values[1:]
-    accepted = (trial <= current + config.armijo * alphas * slope) & (slope < 0.0)
-    first = jnp.argmax(accepted)
-    found = jnp.any(accepted)
-    return jnp.where(found, alphas[first], 0.0), jnp.where(found, trial[first], current)
+    return _probe(wasserstein, x, direction, epsilon, max_halvings + 1)[0]
 
 
 def ball_metric(ball: WassersteinBall, epsilon) -> jax.Array:
@@ -283,15 +278,56 @@ def ball_metric(ball: WassersteinBall, epsilon) -> jax.Array:
     return jnp.sqrt(2.0 * jnp.maximum(epsilon, 1e-12)) * (vectors / jnp.sqrt(eigenvalues)) @ vectors.T
 
 
-def _return_gradient(f, x: jax.Array, key: jax.Array, ball: WassersteinBall, config: AdversaryConfig) -> jax.Array:
-    """``[d]`` Proposition 1's estimate of ∇J at ``x``; with ``perturbation="ball"`` estimated for ``y ↦ f(x + Ly)``
-    at ``y = 0`` and mapped back, ``∇_x = L^{-1} ∇_y`` (``L`` symmetric)."""
+class _GradientSamples(NamedTuple):
+    """Where Proposition 1 evaluates J around ``x`` and how to read the values back (``to_gradient``)."""
+
+    points: jax.Array  # [num_samples + 1, d]: the perturbed points, then x
+    to_gradient: Callable[[jax.Array], jax.Array]  # values [num_samples + 1] -> ∇J [d]
+
+
+def _gradient_samples(x: jax.Array, key: jax.Array, ball: WassersteinBall, config: AdversaryConfig) -> _GradientSamples:
+    """Proposition 1's points around ``x``; with ``perturbation="ball"`` they are those of ``y ↦ J(x + Ly)`` at
+    ``y = 0`` and the gradient is mapped back, ``∇_x = L^{-1} ∇_y`` (``L`` symmetric)."""
     sample = dict(sigma=config.sigma, num_samples=config.num_samples, antithetic=config.antithetic)
     if config.perturbation == "isotropic":
-        return smoothed_value_and_gradient(f, x, key, **sample).grad
+        points, u = gradient_points(x, key, **sample)
+        return _GradientSamples(points, lambda values: gradient_from_values(u, values, config.sigma).grad)
     metric = ball_metric(ball, config.epsilon)
-    grad_y = smoothed_value_and_gradient(lambda y: f(x + metric @ y), jnp.zeros_like(x), key, **sample).grad
-    return jnp.linalg.solve(metric, grad_y)
+    y, u = gradient_points(jnp.zeros_like(x), key, **sample)
+    points = jax.vmap(lambda row: x + metric @ row)(y)
+    return _GradientSamples(
+        points, lambda values: jnp.linalg.solve(metric, gradient_from_values(u, values, config.sigma).grad)
+    )
+
+
+def return_gradient(f, x: jax.Array, key: jax.Array, ball: WassersteinBall, config: AdversaryConfig) -> jax.Array:
+    """``[d]`` Proposition 1's estimate of ∇J at ``x`` for ``f: [d] -> []`` in ``config.perturbation``'s metric, its
+    samples in one vmapped call (Phase I's own estimate, outside its batched passes)."""
+    samples = _gradient_samples(x, key, ball, config)
+    return samples.to_gradient(jax.vmap(f)(shard_batch(samples.points)))
+
+
+def evaluation_width(config: AdversaryConfig) -> int:
+    """Points of every batched J evaluation of Phase I: the gradient's samples and x, or x and the line search's
+    candidates, whichever is more (the other pass is padded with x)."""
+    return max(config.num_samples, config.num_step_sizes) + 1
+
+
+def _padded(points: jax.Array, x: jax.Array, width: int) -> jax.Array:
+    """``points`` ``[n, d]`` followed by copies of ``x`` up to ``[width, d]``."""
+    return jnp.concatenate([points, jnp.broadcast_to(x, (width - points.shape[0], x.shape[0]))])
+
+
+class _Passes(NamedTuple):
+    """What the two evaluation passes of one Phase I iteration hand on (every field ``[]`` unless shaped)."""
+
+    grad_norm: jax.Array
+    slope: jax.Array  # gᵀp of the (shortened) direction
+    direction: jax.Array  # [d]
+    x: jax.Array  # [d] the iterate after the line search
+    objective: jax.Array  # J at that iterate
+    step_size: jax.Array
+    measured: jax.Array  # W measured at that iterate (NaN without a measured W)
 
 
 def adversary_step(
@@ -301,29 +337,73 @@ def adversary_step(
     key: jax.Array,
     config: AdversaryConfig,
     wasserstein: Constraint | None = None,
+    constrain: bool = True,
 ) -> AdversaryState:
     """One Phase I iteration from ``state``: estimate g, take the closed-form direction, shorten it to the measured
-    ball when ``wasserstein`` is given (:func:`feasible_fraction`), backtrack.
+    ball when ``wasserstein`` is given and ``constrain`` (:func:`feasible_fraction`), backtrack; with
+    ``wasserstein``, W is measured at the new iterate too (``AdversaryState.measured``).
 
     ``key`` is split into the gradient's perturbation noise and one episode key shared by every evaluation of this
     iteration (common random numbers for the gradient and the line search). No step is taken when ‖g‖ ≤ grad_tol.
+
+    Every J evaluation goes through one batched call of :func:`evaluation_width` points inside a two-pass
+    ``lax.scan`` (the gradient's samples, then the line search's candidates), and every W measurement through one
+    ``while_loop`` after it, so a compiled program holds one copy of each rollout (XLA inlines every call site).
     """
     grad_key, episode_key = jax.random.split(key)
-    f = lambda x: objective(x, episode_key)
-    grad = _return_gradient(f, state.x, grad_key, ball, config)
-    grad_norm = jnp.linalg.norm(grad)
-    moving = grad_norm > config.grad_tol
-    direction = jnp.where(moving, search_direction(grad, state.x, ball, config.epsilon), 0.0)
-    if wasserstein is not None:
-        direction = direction * feasible_fraction(wasserstein, state.x, direction, config.epsilon, config.max_halvings)
-    alpha, value = _line_search(f, state.x, direction, grad @ direction, config)
-    x = state.x + alpha * direction
+    width = evaluation_width(config)
+    x = state.x
+    samples = _gradient_samples(x, grad_key, ball, config)
+    alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=x.dtype)
+
+    def after_gradient(carry: _Passes, values: jax.Array) -> _Passes:
+        grad = samples.to_gradient(values[: config.num_samples + 1])
+        grad_norm = jnp.linalg.norm(grad)
+        direction = jnp.where(grad_norm > config.grad_tol, search_direction(grad, x, ball, config.epsilon), 0.0)
+        return carry._replace(grad_norm=grad_norm, slope=grad @ direction, direction=direction)
+
+    def after_line_search(carry: _Passes, values: jax.Array) -> _Passes:
+        current, trial = values[0], values[1 : config.num_step_sizes + 1]
+        slope = carry.slope
+        accepted = (trial <= current + config.armijo * alphas * slope) & (slope < 0.0)
+        first, found = jnp.argmax(accepted), jnp.any(accepted)
+        alpha = jnp.where(found, alphas[first], 0.0)
+        return carry._replace(
+            x=x + alpha * carry.direction, objective=jnp.where(found, trial[first], current), step_size=alpha
+        )
+
+    def measure(carry: _Passes, line_search: jax.Array) -> _Passes:
+        # After the gradient: shorten the direction to the measured ball. After the line search: W at the new x.
+        if wasserstein is None:
+            return carry
+        direction = jnp.where(line_search, carry.x - x, carry.direction)
+        probes = jnp.where(line_search, 1, config.max_halvings + 1 if constrain else 0)
+        t, w = _probe(wasserstein, x, direction, config.epsilon, probes)
+        shortened = jnp.where(line_search | (not constrain), 1.0, t)
+        # The slope scales with the direction: Armijo's test is on the shortened step.
+        return carry._replace(
+            direction=carry.direction * shortened,
+            slope=carry.slope * shortened,
+            measured=jnp.where(line_search, w, carry.measured),
+        )
+
+    def evaluation_pass(carry: _Passes, line_search: jax.Array) -> tuple[_Passes, None]:
+        candidates = jnp.concatenate([x[None], x + alphas[:, None] * carry.direction])
+        points = jnp.where(line_search, _padded(candidates, x, width), _padded(samples.points, x, width))
+        values = jax.vmap(lambda p: objective(p, episode_key))(shard_batch(points))
+        carry = jax.lax.cond(line_search, after_line_search, after_gradient, carry, values)
+        return measure(carry, line_search), None
+
+    zero = jnp.zeros((), x.dtype)
+    start = _Passes(zero, zero, jnp.zeros_like(x), x, zero, zero, jnp.full((), jnp.nan, x.dtype))
+    done, _ = jax.lax.scan(evaluation_pass, start, jnp.array([False, True]))
     return AdversaryState(
-        x=x,
-        objective=value,
-        grad_norm=grad_norm,
-        step_size=alpha,
-        wasserstein=ball.quadratic_distance(x),
+        x=done.x,
+        objective=done.objective,
+        grad_norm=done.grad_norm,
+        step_size=done.step_size,
+        wasserstein=ball.quadratic_distance(done.x),
+        measured=done.measured,
         iteration=state.iteration + 1,
     )
 
@@ -337,6 +417,7 @@ def initial_state(x0: jax.Array, ball: WassersteinBall) -> AdversaryState:
         grad_norm=jnp.full((), jnp.inf, x0.dtype),
         step_size=zero,
         wasserstein=ball.quadratic_distance(x0),
+        measured=jnp.full((), jnp.nan, x0.dtype),
         iteration=jnp.zeros((), jnp.int32),
     )
 
@@ -348,9 +429,11 @@ def phase_one(
     key: jax.Array,
     config: AdversaryConfig,
     wasserstein: Constraint | None = None,
+    constrain: bool = True,
 ) -> AdversaryState:
     """Run Phase I from a feasible ``x0`` ``[d]`` until ``max_iterations`` or ‖g‖ ≤ ``grad_tol``; with
-    ``wasserstein`` (the measured W) every step also stays where the measured W ≤ ε.
+    ``wasserstein`` (the measured W) every step also stays where the measured W ≤ ε (unless ``constrain`` is off:
+    then W is only measured at each iterate, for the record).
 
     A ``lax.while_loop`` of :func:`adversary_step`; iteration ``j`` uses ``fold_in(key, j)``. Returns the final
     state; ``state.x`` is the worst case found (normalised; ``coords.to_physical`` maps it back).
@@ -362,6 +445,7 @@ def phase_one(
         return (state.iteration < config.max_iterations) & (state.grad_norm > config.grad_tol)
 
     def advance(state):
-        return adversary_step(objective, ball, state, jax.random.fold_in(key, state.iteration), config, wasserstein)
+        k = jax.random.fold_in(key, state.iteration)
+        return adversary_step(objective, ball, state, k, config, wasserstein, constrain)
 
     return jax.lax.while_loop(running, advance, initial_state(x0, ball))

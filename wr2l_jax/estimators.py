@@ -86,6 +86,25 @@ def _split(values: jax.Array) -> tuple[jax.Array, jax.Array]:
     return values[:-1], values[-1]
 
 
+def gradient_points(
+    x: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True
+) -> tuple[jax.Array, jax.Array]:
+    """Where Proposition 1's estimate at ``x`` ``[d]`` evaluates ``f``: ``[num_samples + 1, d]`` points (``x + σu``
+    for each direction, then ``x`` itself, the baseline) and the ``[num_samples, d]`` directions ``u``. For a caller
+    that evaluates the points itself (in a batch shared with other evaluations); see
+    :func:`gradient_from_values`."""
+    check_sample_config(sigma=sigma, num_samples=num_samples, antithetic=antithetic)
+    u = _directions(key, num_samples, x.shape[0], antithetic, x.dtype)
+    return jnp.concatenate([x + sigma * u, x[None]]), u
+
+
+def gradient_from_values(u: jax.Array, values: jax.Array, sigma) -> ValueAndGradient:
+    """Proposition 1's estimate from ``f`` at :func:`gradient_points` (``values`` ``[num_samples + 1]``, in order)."""
+    values, at_x = _split(values)
+    grad = jnp.mean(u * (values - at_x)[:, None], axis=0) / sigma
+    return ValueAndGradient(value=jnp.mean(values), grad=grad)
+
+
 def smoothed_value_and_gradient(
     f: ScalarFn, x: jax.Array, key: jax.Array, *, sigma, num_samples: int, antithetic: bool = True
 ) -> ValueAndGradient:
@@ -95,13 +114,11 @@ def smoothed_value_and_gradient(
     removing the ``f(x)·u/σ`` term that dominates the variance of the plain (``antithetic=False``) estimator. With
     ``antithetic`` (the default) the ``num_samples`` evaluations form ``num_samples/2`` pairs ``x ± σu``; within a
     pair the baseline cancels and so does every even-order term of ``f``, so the estimate is unbiased for the true
-    gradient of a quadratic and its variance does not grow with the curvature. ``num_samples + 1`` evaluations.
+    gradient of a quadratic and its variance does not grow with the curvature. ``num_samples + 1`` evaluations, in
+    one vmapped call split over the active mesh.
     """
-    check_sample_config(sigma=sigma, num_samples=num_samples, antithetic=antithetic)
-    u = _directions(key, num_samples, x.shape[0], antithetic, x.dtype)
-    values, at_x = _perturbed_values(f, x, u, sigma)
-    grad = jnp.mean(u * (values - at_x)[:, None], axis=0) / sigma
-    return ValueAndGradient(value=jnp.mean(values), grad=grad)
+    points, u = gradient_points(x, key, sigma=sigma, num_samples=num_samples, antithetic=antithetic)
+    return gradient_from_values(u, jax.vmap(f)(shard_batch(points)), sigma)
 
 
 def smoothed_gradient(

@@ -122,6 +122,10 @@ def _successors_at(task: Task, parameterization: Parameterization, coords: Coord
     return at
 
 
+def _mean_squared_distance(successors: jax.Array, reference: jax.Array) -> jax.Array:
+    return jnp.mean(jnp.sum((successors - reference) ** 2, axis=-1))
+
+
 def wasserstein_objective(
     task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket
 ) -> Callable[[jax.Array], jax.Array]:
@@ -129,11 +133,28 @@ def wasserstein_objective(
     successor under ``x`` and under the reference (``x = 0``); ``W(0) = 0`` up to rounding.
 
     The reference successors go through the same ``apply`` path as every perturbed one, so no constant that
-    ``apply`` recomputes can leave an offset at ``x = 0``.
+    ``apply`` recomputes can leave an offset at ``x = 0``. They are simulated once, when this is built: a program
+    then holds two copies of the bucket's step (one here, one per call site of ``W``);
+    :func:`paired_wasserstein_objective` holds one.
     """
     successors = _successors_at(task, parameterization, coords, bucket)
     reference = successors(jnp.zeros_like(coords.reference))
-    return lambda x: jnp.mean(jnp.sum((successors(x) - reference) ** 2, axis=-1))
+    return lambda x: _mean_squared_distance(successors(x), reference)
+
+
+def paired_wasserstein_objective(
+    task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket
+) -> Callable[[jax.Array], jax.Array]:
+    """The same ``W(x) -> []`` as :func:`wasserstein_objective`, with the reference successors simulated beside
+    those at ``x`` in one batch of two models at every call: twice the bucket simulation per call, but one copy of
+    the step in a compiled program (for programs whose compile time matters more than a bucket step: the trainer)."""
+    successors = _successors_at(task, parameterization, coords, bucket)
+
+    def objective(x: jax.Array) -> jax.Array:
+        reference, at_x = jax.vmap(successors)(jnp.stack([jnp.zeros_like(x), x]))
+        return _mean_squared_distance(at_x, reference)
+
+    return objective
 
 
 def gaussian_w2_squared(mean1: jax.Array, cov1: jax.Array, mean2: jax.Array, cov2: jax.Array) -> jax.Array:

@@ -48,6 +48,17 @@ PROFILES = {
     ),
 }
 DEFAULT_PROFILE = "fast"
+# The physics step is its own jitted function so that each copy of it in a program is visible by name (XLA inlines
+# every call site: the compile report, :mod:`wr2l_jax.bench.compile_report`, counts them). It changes no numbers.
+MJX_STEP_NAME = "mjx_physics_step"
+
+
+def mjx_physics_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """One simulator step (``mjx.step``)."""
+    return mjx.step(model, data)
+
+
+_physics_step = jax.jit(mjx_physics_step)
 
 
 def set_profile(m: mujoco.MjModel, profile: str) -> mujoco.MjModel:
@@ -145,7 +156,7 @@ class MjxTask(Task):
     def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> mjx.Data:
         """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``)."""
         data = data.replace(ctrl=action.astype(data.ctrl.dtype))
-        return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: mjx.step(model, d), data)
+        return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: _physics_step(model, d), data)
 
     def state_vector(self, state: EnvState) -> jax.Array:
         return jnp.concatenate([state.physics.qpos, state.physics.qvel])

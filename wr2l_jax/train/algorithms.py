@@ -87,11 +87,9 @@ class Algorithm:
 
 
 def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    # One measured W for Phase I's constraint and the metric: each build simulates the bucket at φ0 again.
-    wasserstein = trainer.wasserstein(state.bucket)
-    adversary = trainer.phase_one(state, key, wasserstein)
+    adversary = trainer.phase_one(state, key)
     metrics = {
-        "wasserstein_measured": wasserstein(adversary.x),
+        "wasserstein_measured": adversary.measured,
         "adversary_grad_norm": adversary.grad_norm,
         "adversary_step": adversary.step_size,
         "adversary_env_steps": adversary.iteration * trainer.adversary_steps_per_iteration,
@@ -99,12 +97,19 @@ def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
     return Worlds(model=trainer.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective, metrics=metrics)
 
 
+def _at_reference() -> dict[str, jax.Array]:
+    # The algorithms below never move x from the reference, where W is 0 by definition: nothing to simulate.
+    return {"wasserstein_measured": jnp.zeros(())}
+
+
 def _nominal(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    return Worlds(model=trainer.nominal_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics={})
+    return Worlds(model=trainer.nominal_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference())
 
 
 def _domain_randomization(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    return Worlds(model=trainer.ppo.task.base_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics={})
+    return Worlds(
+        model=trainer.ppo.task.base_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference()
+    )
 
 
 def _epopt(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
@@ -114,6 +119,7 @@ def _epopt(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
     scores = jax.vmap(trainer.objective(state.ppo), in_axes=(0, None))(candidates, k_score)
     worst = worst_fraction(scores, r.fraction)
     metrics = {
+        **_at_reference(),
         "epopt_cvar": jnp.mean(scores[worst]),
         # The scoring episodes are simulation beside PPO's, counted where the adversary's are.
         "adversary_env_steps": jnp.asarray(r.candidates * trainer.eval_env_steps, jnp.int32),

@@ -44,7 +44,13 @@ from wr2l_jax.train import algorithms
 from wr2l_jax.train.algorithms import Algorithm
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.randomization import RandomizedTask
-from wr2l_jax.wasserstein import Bucket, collect_bucket, gauss_newton_hessian, wasserstein_objective
+from wr2l_jax.wasserstein import (
+    Bucket,
+    collect_bucket,
+    gauss_newton_hessian,
+    paired_wasserstein_objective,
+    wasserstein_objective,
+)
 
 
 @struct.dataclass
@@ -99,12 +105,14 @@ class Trainer:
 
     @property
     def adversary_steps_per_iteration(self) -> int:
-        """Env steps simulated by one Phase I iteration: every J evaluation (the gradient's samples, its baseline,
-        the line search's candidates and the accepted point) runs ``episodes`` whole scans of ``episode_steps``.
-        The measured-W probes of ``constraint="measured"`` (one step of each bucket pair per probe, at most
-        ``max_halvings + 1`` probes) are not counted."""
+        """Env steps simulated by one Phase I iteration: two batched J evaluations (the gradient's samples and its
+        baseline; the current point and the line search's candidates), each of
+        :func:`~wr2l_jax.adversary.evaluation_width` points (the shorter padded), each point ``episodes`` whole
+        scans of ``episode_steps``. The measured-W probes (two steps of each bucket pair per probe: at most
+        ``max_halvings + 2`` probes) are not counted."""
         cfg = self.config.wr2l
-        return (cfg.grad_samples + cfg.step_sizes + 2) * cfg.episodes * cfg.episode_steps
+        width = max(cfg.grad_samples, cfg.step_sizes) + 1
+        return 2 * width * cfg.episodes * cfg.episode_steps
 
     @property
     def eval_env_steps(self) -> int:
@@ -124,16 +132,18 @@ class Trainer:
         )
 
     def wasserstein(self, bucket: Bucket):
-        """``W(x) -> []``: the measured W on ``bucket`` (one bucket simulation per call)."""
-        return wasserstein_objective(self.task, self.parameterization, self.coords, bucket)
+        """``W(x) -> []``: the measured W on ``bucket`` (the reference's and x's bucket simulation per call, one
+        copy of the step in the program: :func:`~wr2l_jax.wasserstein.paired_wasserstein_objective`)."""
+        return paired_wasserstein_objective(self.task, self.parameterization, self.coords, bucket)
 
     def hessian(self, bucket: Bucket, key: jax.Array) -> jax.Array:
         """``[d, d]`` H0 of W at φ0: exact Gauss–Newton or the paper's zero-order estimate (``WR2LConfig.hessian``)."""
         cfg = self.config.wr2l
         if cfg.hessian == "gauss_newton":
             return gauss_newton_hessian(self.task, self.parameterization, self.coords, bucket)
+        # Built once per run: the reference successors are simulated once, not beside each of the samples.
         return smoothed_hessian(
-            self.wasserstein(bucket),
+            wasserstein_objective(self.task, self.parameterization, self.coords, bucket),
             jnp.zeros(self.parameterization.size),
             key,
             sigma=cfg.hessian_sigma,
@@ -143,7 +153,10 @@ class Trainer:
 
     def estimate_ball(self, bucket: Bucket, key: jax.Array) -> tuple[WassersteinBall, PositiveDefinite]:
         """The ball around φ0 from H0 made positive definite, and that positive-definite H0."""
-        h0 = make_positive_definite(self.hessian(bucket, key))
+        # The exact (Gauss–Newton) H0 is PSD and keeps its spectrum; a zero-order estimate may be indefinite, and its
+        # negative directions keep the relative floor they always had (else only the box would bound them).
+        relative = 1e-3 if self.config.wr2l.hessian == "zero_order" else 0.0
+        h0 = make_positive_definite(self.hessian(bucket, key), relative_floor=relative)
         return WassersteinBall.from_coords(h0, self.coords), h0
 
     def place(self, state: TrainerState) -> TrainerState:
@@ -234,10 +247,10 @@ class Trainer:
             )
         )
 
-    def phase_one(self, state: TrainerState, key: jax.Array, wasserstein=None) -> AdversaryState:
+    def phase_one(self, state: TrainerState, key: jax.Array) -> AdversaryState:
         """Phase I from the last worst case, with the policy of ``state`` fixed, bounded by the measured W or by its
-        quadratic model alone (``WR2LConfig.constraint``). ``wasserstein``: the measured ``W(x) -> []`` of
-        ``state.bucket`` when the caller has built it already (each build simulates the bucket at φ0 again)."""
+        quadratic model alone (``WR2LConfig.constraint``); W is measured at each iterate either way
+        (``AdversaryState.measured``)."""
         cfg = self.config.wr2l
         adversary = AdversaryConfig(
             epsilon=state.epsilon,
@@ -247,11 +260,9 @@ class Trainer:
             num_step_sizes=cfg.step_sizes,
             perturbation=cfg.perturbation,
         )
-        if cfg.constraint == "model":
-            wasserstein = None
-        elif wasserstein is None:
-            wasserstein = self.wasserstein(state.bucket)
-        return phase_one(self.objective(state.ppo), state.ball, state.x, key, adversary, wasserstein)
+        constrain = cfg.constraint == "measured"
+        wasserstein = self.wasserstein(state.bucket)
+        return phase_one(self.objective(state.ppo), state.ball, state.x, key, adversary, wasserstein, constrain)
 
     def outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
         """The algorithm's choice of worlds (Phase I for WR²L) then Phase II; metrics are ``[]`` scalars of this
