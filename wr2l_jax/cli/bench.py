@@ -13,6 +13,9 @@ from wr2l_jax.config_paths import TASK_NAMES
 def _command(args: argparse.Namespace) -> str:
     """The command line that reproduces this run (rebuilt from the parsed flags, so in-process calls record it too)."""
     words = ["wr2l", "bench"] + (["--quick"] if args.quick else []) + ["--out", args.out]
+    if args.compile is not None:
+        words += ["--compile", args.compile, "--preset", args.preset, "--programs", args.programs]
+        words += ["--no-compile"] if args.no_compile else []
     words += [
         w
         for flag, value in (("--env", args.env), ("--batch", args.batch))
@@ -22,7 +25,31 @@ def _command(args: argparse.Namespace) -> str:
     return shlex.join(words)
 
 
+def _compile_report(args: argparse.Namespace) -> int:
+    """``--compile ENV``: the sizes and cold compile seconds of a run's programs, into bench.json's ``compile``."""
+    from wr2l_jax.bench.compile_report import format_table, run_report
+
+    os.makedirs(args.out, exist_ok=True)
+    path = os.path.join(args.out, "bench.json")
+    kept = {}
+    if os.path.exists(path):
+        with open(path) as f:
+            kept = json.load(f)
+
+    def write(report: dict) -> None:  # after every program: a run cut off keeps what it measured
+        with open(path, "w") as f:
+            json.dump({**kept, "compile": {**report, "command": _command(args)}}, f, indent=2)
+
+    report = run_report(args.compile, args.preset, not args.no_compile, write, args.programs.split(","))
+    print(f"{report['env']} ({report['preset']} preset) on {report['device']}, persistent cache off:")
+    print(format_table(report["programs"]))
+    print(f"wrote {path}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
+    if args.compile is not None:
+        return _compile_report(args)
     # Imported here so that `wr2l --help` and the other commands do not pay for JAX and the tasks.
     from wr2l_jax.bench.cpu_pipeline import GYM_IDS
 
@@ -55,4 +82,18 @@ def add_bench(sub) -> None:
         help="task trained and evaluated, one with a Gymnasium twin (default hopper; cartpole with --quick)",
     )
     p.add_argument("--batch", type=int, default=None, help="training batch (parallel worlds) instead of the preset's")
+    p.add_argument(
+        "--compile",
+        metavar="ENV",
+        default=None,
+        choices=TASK_NAMES,
+        help="instead: the compile report of ENV's programs (StableHLO ops, MJX-step copies, cold compile seconds)",
+    )
+    p.add_argument("--preset", default="smoke", choices=("smoke", "paper"), help="with --compile: the preset's sizes")
+    p.add_argument("--no-compile", action="store_true", help="with --compile: count the programs, do not compile")
+    p.add_argument(
+        "--programs",
+        default="init,ppo,wr2l,evaluation",
+        help="with --compile: which programs, comma-separated (default: init,ppo,wr2l,evaluation)",
+    )
     p.set_defaults(func=cmd_bench)

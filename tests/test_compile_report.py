@@ -1,0 +1,45 @@
+"""The compile report's counts (:mod:`wr2l_jax.bench.compile_report`) against programs whose sizes are known."""
+
+import jax
+import jax.numpy as jnp
+
+from wr2l_jax.bench.compile_report import program_size
+from wr2l_jax.envs.mjx_tasks import MJX_STEP_NAME
+
+
+def _body(x):
+    return jnp.sin(x) * 2.0 + jnp.cos(x)
+
+
+def _program(step):
+    def fn(x):
+        x = step(step(x))
+        return jax.lax.while_loop(lambda v: v[0] < 10.0, lambda v: step(v) + 1.0, x)
+
+    return fn
+
+
+def test_every_call_site_is_counted_once_per_copy_after_inlining():
+    def mjx_physics_step(x):
+        return _body(x)
+
+    assert mjx_physics_step.__name__ == MJX_STEP_NAME  # the name the report looks for
+    step = jax.jit(mjx_physics_step)
+    x = jnp.ones(3)
+    with_calls = program_size(jax.jit(_program(step)).lower(x).as_text())
+    inline = program_size(jax.jit(_program(_body)).lower(x).as_text())
+    # Three call sites (two in a row, one in the loop body): three copies once XLA inlines them.
+    assert with_calls.mjx_steps == 3
+    assert inline.mjx_steps == 0
+    # Inlining the calls gives exactly the program traced without them.
+    assert with_calls.ops == inline.ops > 0
+    assert with_calls.while_loops == inline.while_loops == 1
+
+
+def test_solver_calls_are_counted():
+    def solve(a, b):
+        return jnp.linalg.solve(a, b)
+
+    a = jnp.eye(3) * 2.0
+    size = program_size(jax.jit(jax.vmap(solve, in_axes=(None, 0))).lower(a, jnp.ones((4, 3))).as_text())
+    assert size.solver_calls >= 1
