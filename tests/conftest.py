@@ -14,11 +14,15 @@ os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
 # XLA:CPU's intra-op pool can wedge (no CPU used, the result never ready) on vmapped programs when every pool thread
 # waits inside a batched kernel for pieces no thread is left to run; two runs of this suite did. Each xdist worker
 # keeps to one core (a pool of one thread, sized from the affinity when jax starts) and Eigen to one thread per op.
+# The cores are recorded before `import wr2l_jax` pins this process (wr2l_jax.cpu_safety): the workers inherit the
+# controller's pinned mask, so each one takes its own core from this list instead (and a subprocess that needs them
+# all, tests/test_cpu_safety.py, finds them here).
 _worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-if _worker.startswith("gw") and hasattr(os, "sched_setaffinity"):
-    _cores = sorted(os.sched_getaffinity(0))
-    os.environ.setdefault("WR2L_TEST_CORES", ",".join(map(str, _cores)))  # for a subprocess that needs them all
-    os.sched_setaffinity(0, {_cores[int(_worker[2:]) % len(_cores)]})
+if hasattr(os, "sched_setaffinity"):
+    os.environ.setdefault("WR2L_TEST_CORES", ",".join(map(str, sorted(os.sched_getaffinity(0)))))
+    if _worker.startswith("gw"):
+        _cores = [int(c) for c in os.environ["WR2L_TEST_CORES"].split(",")]
+        os.sched_setaffinity(0, {_cores[int(_worker[2:]) % len(_cores)]})
 if "--xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
 if "WR2L_COMPILE_CACHE" not in os.environ:
