@@ -20,7 +20,6 @@ Multi-host: call :func:`initialize_distributed` first; the mesh then spans the d
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import contextvars
 import os
@@ -55,18 +54,6 @@ def check_divides(mesh: Mesh | None, size: int, what: str) -> None:
             f"{what} = {size} is not divisible by the {mesh.size} devices; allowed: a multiple of "
             f"{mesh.size}, or --devices that divides {size}"
         )
-
-
-def add_devices_option(parser: argparse.ArgumentParser) -> None:
-    """``--devices N`` of ``wr2l train`` and ``wr2l eval``: the value :func:`make_mesh` takes."""
-    parser.add_argument(
-        "--devices",
-        type=int,
-        default=None,
-        metavar="N",
-        help="split the worlds, perturbations and test systems over the first N devices "
-        "(default: all; several hosts: docs/multi_gpu.md)",
-    )
 
 
 def initialize_distributed() -> bool:

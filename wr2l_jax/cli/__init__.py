@@ -62,10 +62,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def _stopped() -> int:
     """Leave after Ctrl-C with everything written out. A compile that Ctrl-C left running in a worker thread
-    (wr2l_jax.train.progress) cannot be stopped, and a normal exit would wait for it or crash inside it: exit now."""
+    (wr2l_jax.progress) cannot be stopped, and a normal exit would wait for it or crash inside it: exit now."""
     sys.stdout.flush()
     sys.stderr.flush()
-    progress = sys.modules.get("wr2l_jax.train.progress")
+    progress = sys.modules.get("wr2l_jax.progress")
     if progress is not None and progress.busy():
         os._exit(INTERRUPTED)
     return INTERRUPTED

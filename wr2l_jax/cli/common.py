@@ -4,36 +4,8 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import functools
 import math
-import sys
-import threading
-import time
-from collections.abc import Iterator
-
-
-def _announce(message: str) -> None:
-    print(f"[wr2l {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-
-@contextlib.contextmanager
-def importing(message: str, every: float = 5.0) -> Iterator[None]:
-    """Say ``message`` now and every ``every`` seconds (with the seconds elapsed) until the block ends. For the
-    import of JAX and the trainer (seconds, more on a busy machine), before :func:`wr2l_jax.train.progress.phase`,
-    which needs them, can say anything; the same lines as its."""
-    _announce(message)
-    done, start = threading.Event(), time.perf_counter()
-
-    def beat() -> None:
-        while not done.wait(every):
-            _announce(f"{message} … {time.perf_counter() - start:.0f} s")
-
-    threading.Thread(target=beat, name="wr2l-heartbeat", daemon=True).start()
-    try:
-        yield
-    finally:
-        done.set()
 
 
 def epsilon(text: str) -> float:

@@ -13,8 +13,9 @@ import os
 import sys
 from typing import Any
 
-from wr2l_jax.cli.common import add_devices_option, epsilon, importing, preset_of
+from wr2l_jax.cli.common import add_devices_option, epsilon, preset_of
 from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax.progress import phase
 
 # The built-in algorithms as `--algo` offers them, spelled out because their table
 # (wr2l_jax.train.algorithms.ALGORITHMS) imports JAX, which `--help` must not wait for; tests/test_cli_behaviour.py
@@ -127,7 +128,6 @@ def _config(args: argparse.Namespace, backend: str):
     """The config to train and its run directory: the run's own with ``--resume`` (its flags checked against
     it), else the preset's with the flags' changes."""
     from wr2l_jax.train.config import preset
-    from wr2l_jax.train.progress import phase
     from wr2l_jax.train.run import load_config
 
     what = f"wr2l train: {args.env}, algo {args.algo or 'wr2l'}"
@@ -156,7 +156,7 @@ def _config(args: argparse.Namespace, backend: str):
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    with importing(f"wr2l train: {args.env or args.out} — importing JAX and the trainer"):
+    with phase(f"wr2l train: {args.env or args.out} — importing JAX and the trainer"):
         from wr2l_jax import sharding
 
         sharding.initialize_distributed()  # before anything touches a device

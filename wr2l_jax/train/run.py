@@ -12,7 +12,7 @@ Run directory::
 A non-finite metric or parameter stops the run with a clear message before anything of that chunk is saved, so
 the last checkpoint stays the last good state. ``--resume`` continues from the last checkpoint; because outer
 iteration ``i`` draws from ``fold_in(key, i)``, a resumed run ends exactly where an uninterrupted one would.
-Ctrl-C stops a run at once, also inside a compile (:mod:`wr2l_jax.train.progress`), with one line that says how to
+Ctrl-C stops a run at once, also inside a compile (:mod:`wr2l_jax.progress`), with one line that says how to
 continue it; a chunk's files are written whole before it stops.
 """
 
@@ -38,10 +38,10 @@ from tqdm.auto import tqdm
 
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
 from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.plots import plot_run
-from wr2l_jax.train.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
 
 
