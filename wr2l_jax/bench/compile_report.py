@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 import jax
 
-from wr2l_jax.envs.mjx_tasks import MJX_STEP_NAME
+from wr2l_jax.envs.mjx_tasks import MJX_STEP_NAME, counting_physics_steps
 
 _FUNC = re.compile(r"^\s*func\.func (?:public |private )?@([\w.$-]+)\(")
 _CALL = re.compile(r"\bcall @([\w.$-]+)\(")
@@ -110,7 +110,8 @@ class ProgramReport:
 def measure(name: str, fn: Callable, args: tuple, compile: bool = True) -> ProgramReport:
     """Lower ``jax.jit(fn)(*args)``, count it, and (with ``compile``) compile it cold."""
     t0 = time.perf_counter()
-    lowered = jax.jit(fn).lower(*args)
+    with counting_physics_steps():
+        lowered = jax.jit(fn).lower(*args)
     lower_s = time.perf_counter() - t0
     size = program_size(lowered.as_text())
     compile_s = None

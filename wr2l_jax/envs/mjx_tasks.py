@@ -10,8 +10,11 @@ settings. The measured speed and fidelity of each are in ``docs/benchmarks.md``.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import os
+from collections.abc import Iterator
 
 import gymnasium
 import jax
@@ -48,17 +51,32 @@ PROFILES = {
     ),
 }
 DEFAULT_PROFILE = "fast"
-# The physics step is its own jitted function so that each copy of it in a program is visible by name (XLA inlines
-# every call site: the compile report, :mod:`wr2l_jax.bench.compile_report`, counts them). It changes no numbers.
+# While the compile report counts (:func:`counting_physics_steps`), the physics step is traced as its own jitted
+# function named MJX_STEP_NAME, so each copy of it in a program is visible by name (XLA inlines every call site).
+# Otherwise it is plain ``mjx.step``: a module-level jitted step shared across traces reused a lowering made under
+# another x64 setting (a dtype mismatch in the suite), so the marker exists only for the report.
 MJX_STEP_NAME = "mjx_physics_step"
+_COUNTING = contextvars.ContextVar("counting_physics_steps", default=False)
 
 
-def mjx_physics_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
-    """One simulator step (``mjx.step``)."""
-    return mjx.step(model, data)
+@contextlib.contextmanager
+def counting_physics_steps() -> Iterator[None]:
+    """Within the block, traced physics steps carry the name :data:`MJX_STEP_NAME` (same numbers, same program)."""
+    token = _COUNTING.set(True)
+    try:
+        yield
+    finally:
+        _COUNTING.reset(token)
 
 
-_physics_step = jax.jit(mjx_physics_step)
+def _physics_step():
+    if not _COUNTING.get():
+        return mjx.step
+
+    def mjx_physics_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:  # a fresh function: no shared trace cache
+        return mjx.step(model, data)
+
+    return jax.jit(mjx_physics_step)
 
 
 def set_profile(m: mujoco.MjModel, profile: str) -> mujoco.MjModel:
@@ -156,7 +174,8 @@ class MjxTask(Task):
     def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> mjx.Data:
         """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``)."""
         data = data.replace(ctrl=action.astype(data.ctrl.dtype))
-        return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: _physics_step(model, d), data)
+        step = _physics_step()
+        return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: step(model, d), data)
 
     def state_vector(self, state: EnvState) -> jax.Array:
         return jnp.concatenate([state.physics.qpos, state.physics.qvel])
