@@ -307,10 +307,10 @@ def return_gradient(f, x: jax.Array, key: jax.Array, ball: WassersteinBall, conf
     return samples.to_gradient(jax.vmap(f)(shard_batch(samples.points)))
 
 
-def evaluation_width(config: AdversaryConfig) -> int:
+def evaluation_width(num_samples: int, num_step_sizes: int) -> int:
     """Points of every batched J evaluation of Phase I: the gradient's samples and x, or x and the line search's
     candidates, whichever is more (the other pass is padded with x)."""
-    return max(config.num_samples, config.num_step_sizes) + 1
+    return max(num_samples, num_step_sizes) + 1
 
 
 def _padded(points: jax.Array, x: jax.Array, width: int) -> jax.Array:
@@ -351,7 +351,7 @@ def adversary_step(
     ``while_loop`` after it, so a compiled program holds one copy of each rollout (XLA inlines every call site).
     """
     grad_key, episode_key = jax.random.split(key)
-    width = evaluation_width(config)
+    width = evaluation_width(config.num_samples, config.num_step_sizes)
     x = state.x
     samples = _gradient_samples(x, grad_key, ball, config)
     alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=x.dtype)

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 from flax import struct
 from jax.sharding import Mesh
 
-from wr2l_jax.adversary import AdversaryConfig, AdversaryState, WassersteinBall, phase_one
+from wr2l_jax.adversary import AdversaryConfig, AdversaryState, WassersteinBall, evaluation_width, phase_one
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite, smoothed_hessian
@@ -111,8 +111,7 @@ class Trainer:
         scans of ``episode_steps``. The measured-W probes (two steps of each bucket pair per probe: at most
         ``max_halvings + 2`` probes) are not counted."""
         cfg = self.config.wr2l
-        width = max(cfg.grad_samples, cfg.step_sizes) + 1
-        return 2 * width * cfg.episodes * cfg.episode_steps
+        return 2 * evaluation_width(cfg.grad_samples, cfg.step_sizes) * cfg.episodes * cfg.episode_steps
 
     @property
     def eval_env_steps(self) -> int:
