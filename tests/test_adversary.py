@@ -10,16 +10,20 @@ import scipy.optimize
 
 from wr2l_jax.adversary import (
     AdversaryConfig,
+    Survey,
     WassersteinBall,
     adversary_step,
     ball_metric,
+    boundary_candidates,
     box_constrained_target,
     closed_form_target,
     feasible_fraction,
     initial_state,
     phase_one,
+    probe_set,
     return_gradient,
     search_direction,
+    semi_axis_ends,
 )
 from wr2l_jax.coords import Coords
 from wr2l_jax.envs import make
@@ -263,6 +267,94 @@ def test_phase_one_held_to_the_measured_w_ends_on_the_true_boundary():
     assert float(g @ measured.x) < 0.0
 
 
+TWO_MINIMA_H0 = jnp.diag(jnp.array([1.0, 4.0]))  # ε = 0.5: semi-axes 1 (along x₁) and 0.5 (along x₂)
+DEEP, SHALLOW = jnp.array([-1.0, 0.0]), jnp.array([0.0, 0.5])
+
+
+def two_minima(x, key):
+    """J with a deep minimum (−2) at the long axis's end and a shallow one (−1) at the short axis's end, where the
+    gradient at the center points: compactly supported radial bumps, so each minimum's gradient is exactly 0."""
+    bump = lambda centre, radius: jnp.maximum(0.0, 1.0 - jnp.sum((x - centre) ** 2) / radius**2) ** 2  # noqa: E731
+    return -2.0 * bump(DEEP, 0.3) - 1.0 * bump(SHALLOW, 0.6)
+
+
+def test_starts_find_the_global_minimum_where_the_papers_phase_one_finds_the_local_one():
+    ball = ball_for(TWO_MINIMA_H0)
+    run = jax.jit(phase_one, static_argnums=0)
+    paper = run(two_minima, ball, jnp.zeros(2), jax.random.PRNGKey(0), AdversaryConfig(0.5, num_samples=16))
+    np.testing.assert_allclose(paper.x, SHALLOW, atol=0.02)
+    assert float(paper.objective) == pytest.approx(-1.0, abs=0.01)
+    wide = run(two_minima, ball, jnp.zeros(2), jax.random.PRNGKey(0), AdversaryConfig(0.5, num_samples=16, starts=6))
+    np.testing.assert_allclose(wide.x, DEEP, atol=0.02)
+    assert float(wide.objective) == pytest.approx(-2.0, abs=0.01)
+    assert float(wide.wasserstein) <= 0.5 * (1 + 1e-5)
+    # The survey is one pass of the evaluation's width (17 ≥ 1 + 6), the iterations two each.
+    assert int(wide.evaluations) == 1 + 2 * int(wide.iteration)
+    assert int(paper.evaluations) == 2 * int(paper.iteration)
+
+
+def test_a_start_outside_the_measured_ball_is_held_to_it_along_its_ray():
+    ball, epsilon = ball_for(jnp.eye(3)), 0.02
+    towards = jnp.array([1.0, 2.0, -2.0]) / 3.0
+    objective = lambda x, key: towards @ x  # noqa: E731  the worst start is the surface point along −towards
+    config = AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=1, starts=8)
+    state = jax.jit(phase_one, static_argnums=(0, 5))(
+        objective, ball, jnp.zeros(3), jax.random.PRNGKey(3), config, steep_w
+    )
+    assert float(steep_w(state.x)) <= epsilon
+    assert float(steep_w(state.x)) >= 0.98 * epsilon
+    assert float(state.measured) == pytest.approx(float(steep_w(state.x)), rel=1e-5)
+
+
+def test_semi_axis_ends_and_candidates_lie_on_the_surface_and_in_the_box():
+    ball = ball_for(H0, low=-0.3, high=0.12)
+    ends = semi_axis_ends(ball_for(H0), EPSILON)
+    np.testing.assert_allclose(jax.vmap(ball_for(H0).quadratic_distance)(ends), EPSILON, rtol=1e-4)
+    lengths = np.linalg.norm(np.asarray(ends), axis=1)
+    assert np.all(np.diff(lengths[::2]) <= 1e-6)  # longest semi-axis first
+    eigenvalues = np.linalg.eigvalsh(np.asarray(H0))
+    np.testing.assert_allclose(lengths[::2], np.sqrt(2 * EPSILON / eigenvalues), rtol=1e-4)
+    candidates = boundary_candidates(ball, EPSILON, jax.random.PRNGKey(0), 11)
+    assert candidates.shape == (11, 3)
+    quad = np.asarray(jax.vmap(ball.quadratic_distance)(candidates))
+    inside = np.all((np.asarray(candidates) >= -0.3 - 1e-6) & (np.asarray(candidates) <= 0.12 + 1e-6), axis=1)
+    assert np.all(inside) and np.all(quad <= EPSILON * (1 + 1e-5))
+    # Each candidate is on the ellipsoid's surface unless the box cut its ray short (then on the box's face).
+    on_face = np.any(np.isclose(np.asarray(candidates), -0.3, atol=1e-5) | np.isclose(candidates, 0.12, atol=1e-5), 1)
+    assert np.all(on_face | np.isclose(quad, EPSILON, rtol=1e-4))
+
+
+def test_the_survey_returns_the_objective_at_its_points_and_leaves_the_search_unchanged():
+    ball = ball_for(H0)
+    probes = probe_set(ball, EPSILON)
+    assert probes.shape == (7, 3)
+    key = jax.random.PRNGKey(5)
+    keys = jnp.stack([jax.random.PRNGKey(9)] * 7)
+    modes = jnp.arange(7) == 0
+
+    def moded(x, k, deterministic):
+        return sampled_toy_objective(x, k) + jnp.where(deterministic, 100.0, 0.0)
+
+    config = AdversaryConfig(epsilon=EPSILON, num_samples=4, max_iterations=3)
+    run = jax.jit(phase_one, static_argnums=0)
+    with_survey = run(moded, ball, jnp.zeros(3), key, config, survey=Survey(probes, keys, modes))
+    brute = jax.vmap(sampled_toy_objective)(probes, keys) + jnp.where(modes, 100.0, 0.0)
+    np.testing.assert_allclose(with_survey.survey, brute, rtol=1e-6)
+    assert int(jnp.argmin(with_survey.survey)) == int(jnp.argmin(brute))
+    plain = run(sampled_toy_objective, ball, jnp.zeros(3), key, config)
+    np.testing.assert_array_equal(with_survey.x, plain.x)
+    assert int(with_survey.evaluations) == 1 + int(plain.evaluations)
+
+
+def test_the_probe_set_is_held_to_the_measured_ball():
+    epsilon = 0.02
+    probes = probe_set(ball_for(jnp.eye(3)), epsilon, steep_w, max_halvings=12)
+    np.testing.assert_array_equal(probes[0], jnp.zeros(3))
+    w = np.asarray(jax.vmap(steep_w)(probes[1:]))
+    assert np.all(w <= epsilon) and np.all(w >= 0.99 * epsilon)
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(probes[1:]), axis=1), steep_w_root(epsilon), rtol=1e-3)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [
@@ -276,6 +368,7 @@ def test_phase_one_held_to_the_measured_w_ends_on_the_true_boundary():
         (dict(epsilon=0.1, num_step_sizes=0), "num_step_sizes"),
         (dict(epsilon=0.1, perturbation="sphere"), "perturbation"),
         (dict(epsilon=0.1, max_halvings=0), "max_halvings"),
+        (dict(epsilon=0.1, starts=-1), "starts"),
     ],
 )
 def test_bad_configs_raise(kwargs, match):

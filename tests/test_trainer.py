@@ -100,6 +100,34 @@ def test_the_measured_w_holds_the_worst_case_in_the_ball_the_quadratic_model_alo
     assert np.all(moved > 0.0)  # it still moves: the constraint shortens steps, it does not pin φ0
 
 
+def test_wr2l_takes_the_return_at_phi0_and_on_the_probe_set_from_phase_ones_first_batch():
+    trainer = make_train(dataclasses.replace(CARTPOLE, outer_iterations=1, chunk=1))
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(1))
+    _, metrics = jax.jit(trainer.outer_iteration)(state)
+    key = trainer.iteration_keys(state).nominal
+    # The policy before Phase II, at φ0, by the trainer's own (separate) rollout of it.
+    np.testing.assert_allclose(metrics["return_nominal"], jax.jit(trainer.nominal_return)(state.ppo, key), rtol=1e-5)
+    on_probes = jax.jit(jax.vmap(trainer.objective(state.ppo), in_axes=(0, None)))(state.probes, key)
+    np.testing.assert_allclose(metrics["return_probes_min"], np.min(on_probes), rtol=1e-5)
+    assert int(metrics["probes_argmin"]) == int(np.argmin(on_probes))
+    # The probe set: the center, then the semi-axis ends held to the measured ball.
+    np.testing.assert_array_equal(state.probes[0], np.zeros(1))
+    w = jax.jit(jax.vmap(trainer.wasserstein(state.bucket)))(state.probes)
+    assert np.all(np.asarray(w) <= float(state.epsilon) * (1 + 1e-5)), w
+    assert state.probes.shape == (3, 1) and float(state.probes[1, 0]) * float(state.probes[2, 0]) < 0.0
+    # Phase I's env steps: one survey pass, then two passes per iteration, each of the evaluation width.
+    iterations = metrics["adversary_env_steps"] // trainer.adversary_steps_per_evaluation
+    assert iterations % 2 == 1 and 3 <= iterations <= 1 + 2 * CARTPOLE.wr2l.adversary_iterations
+
+
+def test_phase_one_from_phi0_with_starts_stays_in_the_measured_ball():
+    wr2l = dataclasses.replace(CARTPOLE.wr2l, epsilon=0.1, start="phi0", starts=4)
+    trainer = make_train(dataclasses.replace(CARTPOLE, outer_iterations=2, chunk=1, wr2l=wr2l))
+    state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0))
+    assert np.all(np.asarray(metrics["wasserstein_measured"]) <= 0.1 * (1 + 1e-4))
+    assert np.all(np.asarray(metrics["phi_distance"]) > 0.0)
+
+
 _KILLER = textwrap.dedent(
     """
     import os, signal, sys

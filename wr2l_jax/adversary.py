@@ -17,8 +17,15 @@ The quadratic model is exact only near x0: W (a mean of squared successor differ
 step is also held to the true ball: the direction is shortened to the largest fraction t ∈ [0, 1] with
 W(x + t·p) ≤ ε (:func:`feasible_fraction`, bisection on one bucket simulation per probe) before the line search.
 
-The trainer calls :func:`phase_one` (a ``lax.while_loop``) or :func:`adversary_step` inside ``jit``, with
-``J(x, key) -> []`` closed over the current policy (see :func:`wr2l_jax.episodes.return_objective`).
+A linearisation finds the minimum of the basin it starts in. Wide before deep: with ``AdversaryConfig.starts = K``
+the current point competes with K points on the ball's surface (its semi-axis ends, then random directions) in one
+batched evaluation before the first iteration, and the worst starts the iterations (K = 0 is the paper's Phase I).
+A :class:`Survey` of further points (a fixed probe set, the policy's return at φ0) rides in that batch.
+
+The trainer calls :func:`phase_one` (one ``lax.while_loop`` over batched evaluations, every J evaluation of it
+through one vmapped call and every W measurement through one bisection loop, so a compiled program holds one
+copy of each rollout) or :func:`adversary_step` inside ``jit``, with ``J(x, key) -> []`` closed over the current
+policy (see :func:`wr2l_jax.episodes.return_objective`).
 """
 
 from __future__ import annotations
@@ -64,6 +71,8 @@ class AdversaryConfig:
         as far as the ball reaches in its direction), so short and long axes are probed alike.
       max_halvings: bisection rounds of :func:`feasible_fraction` when the measured W constrains the step (the
         fraction is then known to within 2^-max_halvings).
+      starts: K ≥ 0 candidate starts on the ball's surface evaluated beside the current point before the first
+        iteration, the worst starting it (:func:`phase_one`); 0 is the paper's Phase I.
     """
 
     epsilon: float
@@ -77,6 +86,7 @@ class AdversaryConfig:
     antithetic: bool = struct.field(pytree_node=False, default=True)
     perturbation: str = struct.field(pytree_node=False, default="isotropic")
     max_halvings: int = struct.field(pytree_node=False, default=10)
+    starts: int = struct.field(pytree_node=False, default=0)
 
     def __post_init__(self):
         check_sample_config(sigma=self.sigma, num_samples=self.num_samples, antithetic=self.antithetic)
@@ -95,6 +105,8 @@ class AdversaryConfig:
         for name in ("max_iterations", "num_step_sizes", "max_halvings"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if int(self.starts) < 0:
+            raise ValueError(f"starts must be >= 0, got {self.starts}")
 
 
 @struct.dataclass
@@ -143,6 +155,8 @@ class AdversaryState:
       wasserstein: ``[]`` ½ δᵀH0δ at ``x``.
       measured: ``[]`` W measured at ``x`` on the bucket (NaN when Phase I was given no measured W).
       iteration: ``[]`` int32 iterations done.
+      survey: ``[n]`` J at the points of :func:`phase_one`'s ``survey`` (empty without one).
+      evaluations: ``[]`` int32 batched J evaluations done (each of :func:`evaluation_width` points).
     """
 
     x: jax.Array
@@ -152,6 +166,8 @@ class AdversaryState:
     wasserstein: jax.Array
     measured: jax.Array
     iteration: jax.Array
+    survey: jax.Array
+    evaluations: jax.Array
 
 
 def closed_form_target(grad: jax.Array, ball: WassersteinBall, epsilon) -> jax.Array:
@@ -309,8 +325,15 @@ def return_gradient(f, x: jax.Array, key: jax.Array, ball: WassersteinBall, conf
 
 def evaluation_width(num_samples: int, num_step_sizes: int) -> int:
     """Points of every batched J evaluation of Phase I: the gradient's samples and x, or x and the line search's
-    candidates, whichever is more (the other pass is padded with x)."""
+    candidates, whichever is more (the other pass is padded with x; a survey is cut into passes of this width)."""
     return max(num_samples, num_step_sizes) + 1
+
+
+def survey_passes(survey_size: int, starts: int, width: int) -> int:
+    """Batched evaluations the survey takes before the first iteration: its ``survey_size`` points, and with
+    ``starts`` the current x and the candidate starts, ``width`` points a pass."""
+    lanes = survey_size + (starts + 1 if starts else 0)
+    return -(-lanes // width)
 
 
 def _padded(points: jax.Array, x: jax.Array, width: int) -> jax.Array:
@@ -318,16 +341,224 @@ def _padded(points: jax.Array, x: jax.Array, width: int) -> jax.Array:
     return jnp.concatenate([points, jnp.broadcast_to(x, (width - points.shape[0], x.shape[0]))])
 
 
-class _Passes(NamedTuple):
-    """What the two evaluation passes of one Phase I iteration hand on (every field ``[]`` unless shaped)."""
+def _into_box(ball: WassersteinBall, delta: jax.Array) -> jax.Array:
+    """``[d]`` the offset ``delta`` from the center shortened along its ray until center + delta is in the box (the
+    center is, so the shortened point stays in the ellipsoid too)."""
+    room = jnp.where(delta > 0.0, ball.high - ball.center, ball.low - ball.center)
+    ratio = jnp.where(delta != 0.0, room / jnp.where(delta != 0.0, delta, 1.0), jnp.inf)
+    return jnp.minimum(1.0, jnp.min(ratio)) * delta
 
-    grad_norm: jax.Array
-    slope: jax.Array  # gᵀp of the (shortened) direction
-    direction: jax.Array  # [d]
-    x: jax.Array  # [d] the iterate after the line search
-    objective: jax.Array  # J at that iterate
-    step_size: jax.Array
-    measured: jax.Array  # W measured at that iterate (NaN without a measured W)
+
+def semi_axis_ends(ball: WassersteinBall, epsilon) -> jax.Array:
+    """``[2d, d]`` the ends ``center ± √(2ε/λᵢ)·vᵢ`` of the ellipsoid's principal semi-axes (H0's eigenpairs),
+    longest axis first (``+`` then ``−`` end), each pulled along its ray into the box."""
+    eigenvalues, vectors = jnp.linalg.eigh(ball.hessian)  # ascending: the longest semi-axis first
+    axes = (jnp.sqrt(2.0 * epsilon / eigenvalues) * vectors).T
+    ends = jnp.stack([axes, -axes], axis=1).reshape(-1, axes.shape[1])
+    return ball.center + jax.vmap(lambda delta: _into_box(ball, delta))(ends)
+
+
+def boundary_candidates(ball: WassersteinBall, epsilon, key: jax.Array, count: int) -> jax.Array:
+    """``[count, d]`` points on the ellipsoid's surface (pulled into the box): its semi-axis ends
+    (:func:`semi_axis_ends`, longest first), then uniformly random directions mapped onto the surface."""
+    d = ball.center.shape[0]
+    ends = semi_axis_ends(ball, epsilon)[: min(count, 2 * d)]
+    directions = jax.random.normal(key, (count - ends.shape[0], d), ball.center.dtype)
+    directions = directions / jnp.linalg.norm(directions, axis=1, keepdims=True)
+    metric = ball_metric(ball, epsilon)
+    randoms = jax.vmap(lambda u: ball.center + _into_box(ball, metric @ u))(directions)
+    return jnp.concatenate([ends, randoms])
+
+
+def probe_set(ball: WassersteinBall, epsilon, wasserstein: Constraint | None = None, max_halvings: int = 10):
+    """``[2d + 1, d]``: the center and the semi-axis ends (:func:`semi_axis_ends`), each end held to the measured
+    ball along its ray when ``wasserstein`` is given (:func:`feasible_fraction`): a fixed set of feasible points
+    whose worst return bounds from above what Phase I should find."""
+    ends = semi_axis_ends(ball, epsilon)
+    if wasserstein is not None:
+        t = jax.vmap(lambda end: feasible_fraction(wasserstein, ball.center, end - ball.center, epsilon, max_halvings))(
+            ends
+        )
+        ends = ball.center + t[:, None] * (ends - ball.center)
+    return jnp.concatenate([ball.center[None], ends])
+
+
+class Survey(NamedTuple):
+    """Points Phase I evaluates before its first iteration, in the batched evaluation its own points go through
+    (one copy of the rollout in a program): a fixed probe set, the policy's return at φ0, ...
+
+    Attributes:
+      points: ``[n, d]`` normalised parameters.
+      keys: ``[n, ...]`` one episode key per point.
+      deterministic: ``[n]`` bool, evaluate the policy's mode there (the objective is then called as
+        ``J(x, key, deterministic)`` at every point), or None (``J(x, key)``, a sample of the policy everywhere).
+    """
+
+    points: jax.Array
+    keys: jax.Array
+    deterministic: jax.Array | None = None
+
+
+_SURVEY, _GRADIENT, _LINE_SEARCH = 0, 1, 2
+
+
+class _Search(NamedTuple):
+    """The carry of Phase I's loop over batched evaluations (every field ``[]`` unless shaped)."""
+
+    state: AdversaryState
+    direction: jax.Array  # [d] the step from state.x that the line search tries (shortened to the measured ball)
+    slope: jax.Array  # gᵀ direction
+    survey: jax.Array  # [passes · width] J at the survey's lanes
+    evaluation: jax.Array  # int32 batched evaluations done
+
+
+def _search(
+    objective: Objective,
+    ball: WassersteinBall,
+    first: AdversaryState,
+    iteration_key: Callable[[jax.Array], jax.Array],
+    config: AdversaryConfig,
+    wasserstein: Constraint | None,
+    constrain: bool,
+    survey: Survey | None,
+    until: jax.Array,
+) -> AdversaryState:
+    """Phase I from ``first`` as one ``while_loop`` over batched evaluations of :func:`evaluation_width` points: the
+    survey's passes, then per iteration the gradient's samples and the line search's candidates. Each batch goes
+    through one vmapped call of ``objective`` and each W measurement through one :func:`_probe`, so the program
+    holds one copy of each rollout. Iterations stop at ``until`` or once ‖g‖ ≤ grad_tol; iteration ``j`` draws
+    its perturbations and its episode key (shared by its two passes) from ``iteration_key(j)``."""
+    x0 = first.x
+    d, dtype = x0.shape[0], x0.dtype
+    width = evaluation_width(config.num_samples, config.num_step_sizes)
+    alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=dtype)
+    grad_key0, episode_key0 = jax.random.split(iteration_key(first.iteration))
+    if survey is None:
+        survey = Survey(jnp.zeros((0, d), dtype), jnp.zeros((0,) + episode_key0.shape, episode_key0.dtype))
+    lanes_of_survey = survey.points.shape[0]
+    passes = survey_passes(lanes_of_survey, config.starts, width)
+    with_modes = survey.deterministic is not None
+    survey_points, survey_keys, survey_modes = survey.points, survey.keys, survey.deterministic
+    if config.starts:
+        candidates = boundary_candidates(ball, config.epsilon, jax.random.fold_in(grad_key0, 1), config.starts)
+        survey_points = jnp.concatenate([survey_points, x0[None], candidates])
+        repeated = jnp.broadcast_to(episode_key0, (config.starts + 1,) + episode_key0.shape)
+        survey_keys = jnp.concatenate([survey_keys, repeated])
+    lanes = max(passes, 1) * width  # one pass's worth at least, so the survey's slices exist without a survey
+    survey_points = _padded(survey_points, x0, lanes)
+    survey_keys = jnp.concatenate(
+        [survey_keys, jnp.broadcast_to(episode_key0, (lanes - survey_keys.shape[0],) + episode_key0.shape)]
+    )
+    if with_modes:
+        survey_modes = jnp.concatenate([survey_modes, jnp.zeros(lanes - survey_modes.shape[0], bool)])
+
+    def evaluate(points, keys, modes):
+        if with_modes:
+            return jax.vmap(objective)(shard_batch(points), keys, modes)
+        return jax.vmap(objective)(shard_batch(points), keys)
+
+    def after_survey(c: _Search, values: jax.Array) -> _Search:
+        found = jax.lax.dynamic_update_slice(c.survey, values, (c.evaluation * width,))
+        c = c._replace(survey=found)
+        if not config.starts:
+            return c
+        # The last survey pass starts Phase I at the worst of the current x and the candidates.
+        options = jax.lax.dynamic_slice(found, (lanes_of_survey,), (config.starts + 1,))
+        best = jnp.argmin(options)
+        start = survey_points[lanes_of_survey + best]
+        last = c.evaluation == passes - 1
+        state = c.state.replace(
+            x=jnp.where(last, start, c.state.x), objective=jnp.where(last, options[best], c.state.objective)
+        )
+        return c._replace(state=state, direction=jnp.where(last, start - ball.center, 0.0))
+
+    def after_gradient(c: _Search, values: jax.Array, samples: _GradientSamples) -> _Search:
+        grad = samples.to_gradient(values[: config.num_samples + 1])
+        grad_norm = jnp.linalg.norm(grad)
+        x = c.state.x
+        direction = jnp.where(grad_norm > config.grad_tol, search_direction(grad, x, ball, config.epsilon), 0.0)
+        return c._replace(state=c.state.replace(grad_norm=grad_norm), slope=grad @ direction, direction=direction)
+
+    def after_line_search(c: _Search, values: jax.Array) -> _Search:
+        current, trial = values[0], values[1 : config.num_step_sizes + 1]
+        accepted = (trial <= current + config.armijo * alphas * c.slope) & (c.slope < 0.0)
+        first_accepted, found = jnp.argmax(accepted), jnp.any(accepted)
+        alpha = jnp.where(found, alphas[first_accepted], 0.0)
+        state = c.state.replace(
+            x=c.state.x + alpha * c.direction,
+            objective=jnp.where(found, trial[first_accepted], current),
+            step_size=alpha,
+            iteration=c.state.iteration + 1,
+        )
+        return c._replace(state=state)
+
+    def measure(c: _Search, kind: jax.Array) -> _Search:
+        # After the survey's last pass: hold the chosen start to the measured ball along its ray from the center.
+        # After the gradient: shorten the direction to the measured ball. After the line search: W at the new x.
+        if wasserstein is None:
+            return c
+        from_center = (kind == _SURVEY) & (c.evaluation == passes - 1) & bool(config.starts)
+        shorten = constrain & ((kind == _GRADIENT) | from_center)
+        origin = jnp.where(from_center, ball.center, c.state.x)
+        direction = jnp.where(kind == _LINE_SEARCH, 0.0, c.direction)
+        probes = jnp.where(shorten, config.max_halvings + 1, jnp.where(kind == _LINE_SEARCH, 1, 0))
+        t, w = _probe(wasserstein, origin, direction, config.epsilon, probes)
+        t = jnp.where(shorten, t, 1.0)
+        state = c.state.replace(
+            x=jnp.where(from_center & shorten, ball.center + t * c.direction, c.state.x),
+            measured=jnp.where(kind == _LINE_SEARCH, w, c.state.measured),
+        )
+        # The slope scales with the direction: Armijo's test is on the shortened step.
+        scale = jnp.where(kind == _GRADIENT, t, 1.0)
+        return c._replace(state=state, direction=c.direction * scale, slope=c.slope * scale)
+
+    def running(c: _Search) -> jax.Array:
+        in_survey = c.evaluation < passes
+        mid_iteration = (c.evaluation - passes) % 2 == 1
+        more = (c.state.iteration < until) & (c.state.grad_norm > config.grad_tol)
+        return in_survey | (~in_survey & (mid_iteration | more))
+
+    def step(c: _Search) -> _Search:
+        k = c.evaluation - passes
+        kind = jnp.where(k < 0, _SURVEY, jnp.where(k % 2 == 0, _GRADIENT, _LINE_SEARCH))
+        grad_key, episode_key = jax.random.split(iteration_key(c.state.iteration))
+        x = c.state.x
+        samples = _gradient_samples(x, grad_key, ball, config)
+        candidates = jnp.concatenate([x[None], x + alphas[:, None] * c.direction])
+        chunk = jnp.maximum(c.evaluation, 0) * width
+        points = jnp.where(
+            kind == _SURVEY,
+            jax.lax.dynamic_slice(survey_points, (chunk, 0), (width, d)),
+            jnp.where(kind == _GRADIENT, _padded(samples.points, x, width), _padded(candidates, x, width)),
+        )
+        keys = jnp.where(
+            kind == _SURVEY,
+            jax.lax.dynamic_slice_in_dim(survey_keys, chunk, width),
+            jnp.broadcast_to(episode_key, (width,) + episode_key.shape),
+        )
+        modes = None
+        if with_modes:
+            modes = (kind == _SURVEY) & jax.lax.dynamic_slice(survey_modes, (chunk,), (width,))
+        values = evaluate(points, keys, modes)
+        branches = (after_survey, lambda c, v: after_gradient(c, v, samples), after_line_search)
+        c = jax.lax.switch(kind, branches, c, values)
+        c = measure(c, kind)
+        return c._replace(evaluation=c.evaluation + 1)
+
+    zero = jnp.zeros((), dtype)
+    start = _Search(
+        state=first.replace(grad_norm=jnp.full((), jnp.inf, dtype)),
+        direction=jnp.zeros_like(x0),
+        slope=zero,
+        survey=jnp.zeros(lanes, dtype),
+        evaluation=jnp.zeros((), jnp.int32),
+    )
+    done = jax.lax.while_loop(running, step, start)
+    return done.state.replace(
+        wasserstein=ball.quadratic_distance(done.state.x),
+        survey=done.survey[:lanes_of_survey],
+        evaluations=first.evaluations + done.evaluation,
+    )
 
 
 def adversary_step(
@@ -345,66 +576,10 @@ def adversary_step(
 
     ``key`` is split into the gradient's perturbation noise and one episode key shared by every evaluation of this
     iteration (common random numbers for the gradient and the line search). No step is taken when ‖g‖ ≤ grad_tol.
-
-    Every J evaluation goes through one batched call of :func:`evaluation_width` points inside a two-pass
-    ``lax.scan`` (the gradient's samples, then the line search's candidates), and every W measurement through one
-    ``while_loop`` after it, so a compiled program holds one copy of each rollout (XLA inlines every call site).
+    Both evaluations go through one batched call of :func:`evaluation_width` points (see :func:`phase_one`).
     """
-    grad_key, episode_key = jax.random.split(key)
-    width = evaluation_width(config.num_samples, config.num_step_sizes)
-    x = state.x
-    samples = _gradient_samples(x, grad_key, ball, config)
-    alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=x.dtype)
-
-    def after_gradient(carry: _Passes, values: jax.Array) -> _Passes:
-        grad = samples.to_gradient(values[: config.num_samples + 1])
-        grad_norm = jnp.linalg.norm(grad)
-        direction = jnp.where(grad_norm > config.grad_tol, search_direction(grad, x, ball, config.epsilon), 0.0)
-        return carry._replace(grad_norm=grad_norm, slope=grad @ direction, direction=direction)
-
-    def after_line_search(carry: _Passes, values: jax.Array) -> _Passes:
-        current, trial = values[0], values[1 : config.num_step_sizes + 1]
-        slope = carry.slope
-        accepted = (trial <= current + config.armijo * alphas * slope) & (slope < 0.0)
-        first, found = jnp.argmax(accepted), jnp.any(accepted)
-        alpha = jnp.where(found, alphas[first], 0.0)
-        return carry._replace(
-            x=x + alpha * carry.direction, objective=jnp.where(found, trial[first], current), step_size=alpha
-        )
-
-    def measure(carry: _Passes, line_search: jax.Array) -> _Passes:
-        # After the gradient: shorten the direction to the measured ball. After the line search: W at the new x.
-        if wasserstein is None:
-            return carry
-        direction = jnp.where(line_search, carry.x - x, carry.direction)
-        probes = jnp.where(line_search, 1, config.max_halvings + 1 if constrain else 0)
-        t, w = _probe(wasserstein, x, direction, config.epsilon, probes)
-        shortened = jnp.where(line_search | (not constrain), 1.0, t)
-        # The slope scales with the direction: Armijo's test is on the shortened step.
-        return carry._replace(
-            direction=carry.direction * shortened,
-            slope=carry.slope * shortened,
-            measured=jnp.where(line_search, w, carry.measured),
-        )
-
-    def evaluation_pass(carry: _Passes, line_search: jax.Array) -> tuple[_Passes, None]:
-        candidates = jnp.concatenate([x[None], x + alphas[:, None] * carry.direction])
-        points = jnp.where(line_search, _padded(candidates, x, width), _padded(samples.points, x, width))
-        values = jax.vmap(lambda p: objective(p, episode_key))(shard_batch(points))
-        carry = jax.lax.cond(line_search, after_line_search, after_gradient, carry, values)
-        return measure(carry, line_search), None
-
-    zero = jnp.zeros((), x.dtype)
-    start = _Passes(zero, zero, jnp.zeros_like(x), x, zero, zero, jnp.full((), jnp.nan, x.dtype))
-    done, _ = jax.lax.scan(evaluation_pass, start, jnp.array([False, True]))
-    return AdversaryState(
-        x=done.x,
-        objective=done.objective,
-        grad_norm=done.grad_norm,
-        step_size=done.step_size,
-        wasserstein=ball.quadratic_distance(done.x),
-        measured=done.measured,
-        iteration=state.iteration + 1,
+    return _search(
+        objective, ball, state, lambda _: key, config, wasserstein, constrain, None, until=state.iteration + 1
     )
 
 
@@ -419,6 +594,8 @@ def initial_state(x0: jax.Array, ball: WassersteinBall) -> AdversaryState:
         wasserstein=ball.quadratic_distance(x0),
         measured=jnp.full((), jnp.nan, x0.dtype),
         iteration=jnp.zeros((), jnp.int32),
+        survey=jnp.zeros((0,), x0.dtype),
+        evaluations=jnp.zeros((), jnp.int32),
     )
 
 
@@ -430,22 +607,35 @@ def phase_one(
     config: AdversaryConfig,
     wasserstein: Constraint | None = None,
     constrain: bool = True,
+    survey: Survey | None = None,
 ) -> AdversaryState:
     """Run Phase I from a feasible ``x0`` ``[d]`` until ``max_iterations`` or ‖g‖ ≤ ``grad_tol``; with
     ``wasserstein`` (the measured W) every step also stays where the measured W ≤ ε (unless ``constrain`` is off:
     then W is only measured at each iterate, for the record).
 
-    A ``lax.while_loop`` of :func:`adversary_step`; iteration ``j`` uses ``fold_in(key, j)``. Returns the final
-    state; ``state.x`` is the worst case found (normalised; ``coords.to_physical`` maps it back).
+    With ``config.starts = K`` the current ``x0`` competes with K points on the ball's surface
+    (:func:`boundary_candidates`), evaluated in one batch before the first iteration; the worst, held to the
+    measured ball along its ray from the center, starts the iterations (``K = 0``: the paper's Phase I from
+    ``x0``). ``survey`` points are evaluated in the same batch; their returns are ``AdversaryState.survey``.
+
+    One ``lax.while_loop`` over batched evaluations (the survey's, then two per iteration); iteration ``j`` uses
+    ``fold_in(key, j)``. Returns the final state; ``state.x`` is the worst case found (normalised;
+    ``coords.to_physical`` maps it back).
     """
     if x0.shape != ball.center.shape:
         raise ValueError(f"x0 has shape {x0.shape}; the ball has dimension {ball.center.shape}")
 
-    def running(state):
-        return (state.iteration < config.max_iterations) & (state.grad_norm > config.grad_tol)
+    def iteration_key(j):
+        return jax.random.fold_in(key, j)
 
-    def advance(state):
-        k = jax.random.fold_in(key, state.iteration)
-        return adversary_step(objective, ball, state, k, config, wasserstein, constrain)
-
-    return jax.lax.while_loop(running, advance, initial_state(x0, ball))
+    return _search(
+        objective,
+        ball,
+        initial_state(x0, ball),
+        iteration_key,
+        config,
+        wasserstein,
+        constrain,
+        survey,
+        until=config.max_iterations,
+    )

@@ -88,13 +88,16 @@ class PPO:
         static = self.config.static
         return lambda obs: self.networks.value(state.params, network_input(static, state.obs_stats, state.hyper, obs))
 
-    def act_fn(self, state: PPOState, deterministic: bool = True) -> Callable[[jax.Array, jax.Array], jax.Array]:
-        """``(obs [N, obs_size], key) -> env action``: the policy's mode, or a sample when not ``deterministic``."""
+    def act_fn(self, state: PPOState, deterministic=True) -> Callable[[jax.Array, jax.Array], jax.Array]:
+        """``(obs [N, obs_size], key) -> env action``: the policy's mode, or a sample when not ``deterministic``
+        (a bool, or a traced ``[]`` bool: one program then plays either)."""
         static = self.config.static
 
         def act(obs: jax.Array, key: jax.Array) -> jax.Array:
             dist = self.networks.policy(state.params, network_input(static, state.obs_stats, state.hyper, obs))
-            return self.networks.env_action(dist.mode() if deterministic else dist.sample(key))
+            if isinstance(deterministic, bool):
+                return self.networks.env_action(dist.mode() if deterministic else dist.sample(key))
+            return self.networks.env_action(jnp.where(deterministic, dist.mode(), dist.sample(key)))
 
         return act
 

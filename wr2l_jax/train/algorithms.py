@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from wr2l_jax.adversary import Survey
 from wr2l_jax.baselines import (
     ActionRobustConfig,
     DDPGConfig,
@@ -87,12 +88,24 @@ class Algorithm:
 
 
 def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    adversary = trainer.phase_one(state, key)
+    # Phase I's first batch also plays the deterministic policy at φ0 (the return_nominal metric, with the
+    # trainer's key for it) and the stochastic one at the ball's probe set: no rollout of their own in the program.
+    probes = state.probes.shape[0]
+    survey = Survey(
+        points=jnp.concatenate([jnp.zeros_like(state.x)[None], state.probes]),
+        keys=jnp.stack([trainer.iteration_keys(state).nominal] * (probes + 1)),
+        deterministic=jnp.arange(probes + 1) == 0,
+    )
+    adversary = trainer.phase_one(state, key, survey)
+    on_probes = adversary.survey[1:]
     metrics = {
+        "return_nominal": adversary.survey[0],
+        "return_probes_min": jnp.min(on_probes),
+        "probes_argmin": jnp.argmin(on_probes).astype(jnp.int32),
         "wasserstein_measured": adversary.measured,
         "adversary_grad_norm": adversary.grad_norm,
         "adversary_step": adversary.step_size,
-        "adversary_env_steps": adversary.iteration * trainer.adversary_steps_per_iteration,
+        "adversary_env_steps": adversary.evaluations * trainer.adversary_steps_per_evaluation,
     }
     return Worlds(model=trainer.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective, metrics=metrics)
 

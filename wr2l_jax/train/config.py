@@ -32,6 +32,7 @@ from wr2l_jax.wasserstein import STATE_SCALES
 
 HESSIANS = ("gauss_newton", "zero_order")
 CONSTRAINTS = ("measured", "model")
+STARTS_FROM = ("last", "phi0")
 PRESETS = ("paper", "smoke")
 
 
@@ -64,8 +65,13 @@ class WR2LConfig:
         the quadratic model, is shortened until W measured on the bucket is ≤ ε, so the worst case lies in the
         ball W ≤ ε itself) or ``model`` (the paper's: the quadratic model alone, which far from φ0 can admit
         systems whose true W is many times ε).
+      start: where each outer iteration's Phase I starts: ``last`` (the previous worst case, a warm start) or
+        ``phi0`` (the reference, as the paper's Algorithm 1, line 4).
+      starts: K ≥ 0 candidate starts on the ball's surface (its semi-axis ends, then random directions),
+        evaluated in one batch beside the start above; the worst, held to the measured ball, starts Phase I's
+        iterations. 0 is the paper's Phase I.
       grad_samples: J evaluations per gradient estimate (even: antithetic pairs).
-      adversary_iterations: Phase I iterations per outer iteration (warm-started from the last worst case).
+      adversary_iterations: Phase I iterations per outer iteration.
       step_sizes: candidate steps of the batched Armijo backtracking.
       episodes: episodes per J evaluation (common random numbers across perturbations).
       episode_steps: step cap of those episodes.
@@ -92,6 +98,8 @@ class WR2LConfig:
     state_scale: str = "raw"
     perturbation: str = "isotropic"
     constraint: str = "measured"
+    start: str = "last"
+    starts: int = 0
 
     def __post_init__(self):
         _check(self.epsilon, "epsilon", lambda v: math.isfinite(v) and v >= 0, "a finite float >= 0")
@@ -100,6 +108,7 @@ class WR2LConfig:
             ("state_scale", STATE_SCALES),
             ("perturbation", PERTURBATIONS),
             ("constraint", CONSTRAINTS),
+            ("start", STARTS_FROM),
         ):
             _check(getattr(self, name), name, lambda v, allowed=allowed: v in allowed, ", ".join(allowed))
         for name in ("sigma", "hessian_sigma"):
@@ -121,6 +130,7 @@ class WR2LConfig:
             "hessian_batch",
         ):
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
+        _check(self.starts, "starts", lambda v: isinstance(v, int) and v >= 0, "an integer >= 0")
 
 
 @dataclasses.dataclass(frozen=True)

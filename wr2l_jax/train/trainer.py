@@ -25,14 +25,22 @@ sampling baselines' worlds draw a system per episode instead, so none of their e
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 from jax.sharding import Mesh
 
-from wr2l_jax.adversary import AdversaryConfig, AdversaryState, WassersteinBall, evaluation_width, phase_one
+from wr2l_jax.adversary import (
+    AdversaryConfig,
+    AdversaryState,
+    Survey,
+    WassersteinBall,
+    evaluation_width,
+    phase_one,
+    probe_set,
+)
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite, smoothed_hessian
@@ -63,6 +71,9 @@ class TrainerState:
       ball: the Wasserstein ball (H0 at φ0, its inverse, physical bounds).
       bucket: the (s, a) pairs W is measured on (collected once at φ0).
       h0_floored: ``[]`` int32 eigenvalues of H0 raised to the positive-definite floor.
+      probes: ``[2d + 1, d]`` the ball's fixed probe set (:func:`~wr2l_jax.adversary.probe_set`: the center and
+        its semi-axis ends, held to the measured ball), where WR²L reports the return every outer iteration (the
+        reference alone for algorithms without a ball).
       epsilon: ``[]`` radius ε (traced, so a sweep over ε is a ``vmap``).
       outer: ``[]`` int32 outer iterations done.
       key: the run's base key; outer iteration ``i`` uses ``fold_in(key, i)``.
@@ -73,9 +84,18 @@ class TrainerState:
     ball: WassersteinBall
     bucket: Bucket
     h0_floored: jax.Array
+    probes: jax.Array
     epsilon: jax.Array
     outer: jax.Array
     key: jax.Array
+
+
+class IterationKeys(NamedTuple):
+    """One outer iteration's keys: the algorithm's choice of worlds, Phase II, the return at φ0."""
+
+    worlds: jax.Array
+    ppo: jax.Array
+    nominal: jax.Array
 
 
 @dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: jax.jit(trainer) caches on it
@@ -104,14 +124,19 @@ class Trainer:
         return model_at(self.parameterization, self.coords, self.task.base_model, x)
 
     @property
-    def adversary_steps_per_iteration(self) -> int:
-        """Env steps simulated by one Phase I iteration: two batched J evaluations (the gradient's samples and its
-        baseline; the current point and the line search's candidates), each of
-        :func:`~wr2l_jax.adversary.evaluation_width` points (the shorter padded), each point ``episodes`` whole
-        scans of ``episode_steps``. The measured-W probes (two steps of each bucket pair per probe: at most
-        ``max_halvings + 2`` probes) are not counted."""
+    def adversary_steps_per_evaluation(self) -> int:
+        """Env steps simulated by one of Phase I's batched J evaluations: :func:`~wr2l_jax.adversary.evaluation_width`
+        points (the gradient's samples and x; x and the line search's candidates; or a pass of the survey: the
+        probe set, the return at φ0, the candidate starts), each ``episodes`` whole scans of ``episode_steps``. The
+        measured-W probes (two steps of each bucket pair per probe) are not counted."""
         cfg = self.config.wr2l
-        return 2 * evaluation_width(cfg.grad_samples, cfg.step_sizes) * cfg.episodes * cfg.episode_steps
+        return evaluation_width(cfg.grad_samples, cfg.step_sizes) * cfg.episodes * cfg.episode_steps
+
+    @property
+    def adversary_steps_per_iteration(self) -> int:
+        """Env steps simulated by one Phase I iteration: two batched J evaluations (the gradient's, the line
+        search's), beside the survey's once per outer iteration."""
+        return 2 * self.adversary_steps_per_evaluation
 
     @property
     def eval_env_steps(self) -> int:
@@ -203,6 +228,10 @@ class Trainer:
         ball, bucket, floored = self.initial_ball(k_ball)
         d = self.parameterization.size
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
+        probes = jnp.zeros((2 * d + 1, d))
+        if self.algorithm.uses_ball:
+            measured = self.wasserstein(bucket) if self.config.wr2l.constraint == "measured" else None
+            probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured)
         initial = self.ppo.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
         return TrainerState(
             ppo=self.ppo.init(k_ppo, initial, hyper),
@@ -210,29 +239,35 @@ class Trainer:
             ball=ball,
             bucket=bucket,
             h0_floored=floored,
+            probes=probes,
             epsilon=jnp.asarray(eps, jnp.float32),
             outer=jnp.zeros((), jnp.int32),
             key=k_run,
         )
 
     def objective(self, ppo_state: PPOState):
-        """``J(x, key) -> []``: the current (stochastic) policy's mean return at normalised ``x``."""
+        """``J(x, key, deterministic=False) -> []``: the current policy's mean return at normalised ``x``, a sample
+        of the policy at each step (its mode where ``deterministic``, which may be traced)."""
         cfg = self.config.wr2l
-        # Fixed-length episodes: the env steps a Phase I iteration simulates are then known exactly
-        # (adversary_steps_per_iteration), which the throughput numbers count.
-        return return_objective(
-            self.task,
-            self.parameterization,
-            self.coords,
-            self.ppo.act_fn(ppo_state, False),
-            num_episodes=cfg.episodes,
-            max_steps=cfg.episode_steps,
-            stop_early=False,
-        )
+
+        def objective(x: jax.Array, key: jax.Array, deterministic=False) -> jax.Array:
+            # Fixed-length episodes: the env steps a Phase I evaluation simulates are then known exactly
+            # (adversary_steps_per_evaluation), which the throughput numbers count.
+            return return_objective(
+                self.task,
+                self.parameterization,
+                self.coords,
+                self.ppo.act_fn(ppo_state, deterministic),
+                num_episodes=cfg.episodes,
+                max_steps=cfg.episode_steps,
+                stop_early=False,
+            )(x, key)
+
+        return objective
 
     def nominal_return(self, ppo_state: PPOState, key: jax.Array) -> jax.Array:
         """``[]`` the deterministic policy's mean return at φ0 over ``episodes`` fixed-length episodes (the
-        ``return_nominal`` metric; ``eval_env_steps`` steps)."""
+        ``return_nominal`` metric, taken before the outer iteration's Phase II; ``eval_env_steps`` steps)."""
         cfg = self.config.wr2l
         return jnp.mean(
             episode_returns(
@@ -246,10 +281,11 @@ class Trainer:
             )
         )
 
-    def phase_one(self, state: TrainerState, key: jax.Array) -> AdversaryState:
-        """Phase I from the last worst case, with the policy of ``state`` fixed, bounded by the measured W or by its
-        quadratic model alone (``WR2LConfig.constraint``); W is measured at each iterate either way
-        (``AdversaryState.measured``)."""
+    def phase_one(self, state: TrainerState, key: jax.Array, survey: Survey | None = None) -> AdversaryState:
+        """Phase I with the policy of ``state`` fixed, from the last worst case or φ0 (``WR2LConfig.start``), with
+        ``WR2LConfig.starts`` candidate starts, bounded by the measured W or by its quadratic model alone
+        (``WR2LConfig.constraint``); W is measured at each iterate either way (``AdversaryState.measured``).
+        ``survey``'s points are evaluated in Phase I's first batch (``AdversaryState.survey``)."""
         cfg = self.config.wr2l
         adversary = AdversaryConfig(
             epsilon=state.epsilon,
@@ -258,10 +294,17 @@ class Trainer:
             max_iterations=cfg.adversary_iterations,
             num_step_sizes=cfg.step_sizes,
             perturbation=cfg.perturbation,
+            starts=cfg.starts,
         )
         constrain = cfg.constraint == "measured"
         wasserstein = self.wasserstein(state.bucket)
-        return phase_one(self.objective(state.ppo), state.ball, state.x, key, adversary, wasserstein, constrain)
+        x0 = state.x if cfg.start == "last" else jnp.zeros_like(state.x)
+        objective = self.objective(state.ppo)
+        return phase_one(objective, state.ball, x0, key, adversary, wasserstein, constrain, survey)
+
+    def iteration_keys(self, state: TrainerState) -> IterationKeys:
+        """The keys of outer iteration ``state.outer``."""
+        return IterationKeys(*jax.random.split(jax.random.fold_in(state.key, state.outer), 3))
 
     def outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
         """The algorithm's choice of worlds (Phase I for WR²L) then Phase II; metrics are ``[]`` scalars of this
@@ -270,17 +313,22 @@ class Trainer:
             return self._outer_iteration(state)
 
     def _outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
-        k_worlds, k_ppo, k_eval = jax.random.split(jax.random.fold_in(state.key, state.outer), 3)
-        worlds = self.algorithm.worlds(self, state, k_worlds)
-        ppo_state, ppo_metrics = self.ppo.run(state.ppo, worlds.model, k_ppo, self.config.ppo_iterations)
+        keys = self.iteration_keys(state)
+        worlds = self.algorithm.worlds(self, state, keys.worlds)
+        extra = dict(worlds.metrics)
+        # Before Phase II: the policy the algorithm's worlds were chosen against (WR²L evaluates it inside Phase I).
+        nominal = extra.pop("return_nominal", None)
+        if nominal is None:
+            nominal = self.nominal_return(state.ppo, keys.nominal)
+        ppo_state, ppo_metrics = self.ppo.run(state.ppo, worlds.model, keys.ppo, self.config.ppo_iterations)
         last = jax.tree.map(lambda v: v[-1], ppo_metrics)
-        measured = worlds.metrics.get("wasserstein_measured")
+        measured = extra.get("wasserstein_measured")
         if measured is None:
             measured = self.wasserstein(state.bucket)(worlds.x)
         metrics = {
             "outer": state.outer + 1,
             "epsilon": state.epsilon,
-            "return_nominal": self.nominal_return(ppo_state, k_eval),
+            "return_nominal": nominal,
             "return_worst": worlds.worst_return,
             "wasserstein_model": state.ball.quadratic_distance(worlds.x),
             "wasserstein_measured": measured,
@@ -293,7 +341,7 @@ class Trainer:
             "value_loss": last["value_loss"],
             "env_steps": ppo_state.env_steps,
             "stopped": ppo_state.stopped,
-            **worlds.metrics,
+            **extra,
         }
         # Pinned so the scan carry (and a chunk's output) keeps the layout ``place`` gave its input.
         return self.place(state.replace(ppo=ppo_state, x=worlds.x, outer=state.outer + 1)), metrics
