@@ -41,16 +41,15 @@ def test_training_steps_fractions_and_ratios(bench):
     c = t["config"]
     steps = t["env_steps_per_outer"]
     assert steps["ppo"] == c["ppo_iterations"] * c["batch"] * c["num_steps"]
-    # Two batched passes per Phase I iteration (gradient samples + x; x + line-search candidates), the shorter
-    # padded to the longer: every point simulated is counted.
+    # One survey pass (the return at φ0, the probe set), then two batched passes per Phase I iteration (gradient
+    # samples + x; x + line-search candidates), the shorter padded to the longer: every point simulated is counted.
     width = max(c["grad_samples"], c["step_sizes"]) + 1
-    per_iteration = 2 * width * c["episodes"] * c["episode_steps"]
-    assert steps["adversary"] == t["adversary_iterations_run"] * per_iteration > 0
-    assert steps["nominal_eval"] == c["episodes"] * c["episode_steps"]
-    assert steps["total"] == steps["ppo"] + steps["adversary"] + steps["nominal_eval"]
+    passes = 1 + 2 * t["adversary_iterations_run"]
+    assert steps["adversary"] == passes * width * c["episodes"] * c["episode_steps"] > 0
+    assert steps["total"] == steps["ppo"] + steps["adversary"]
     for name in ("compile_s", "outer_iteration_s", "env_steps_per_s", "ppo_env_steps_per_s", *t["pieces_s"]):
         assert _positive(t["pieces_s"].get(name, t.get(name))), name
-    assert set(t["pieces_s"]) == {"phase_one", "gradient", "ppo_run", "rollout", "nominal_eval", "h0_estimate"}
+    assert set(t["pieces_s"]) == {"phase_one", "gradient", "ppo_run", "rollout", "h0_estimate"}
     assert sum(t["fractions"].values()) == pytest.approx(1.0)
     assert t["env_steps_per_s"] == pytest.approx(steps["total"] / t["outer_iteration_s"])
     (ceiling,) = [r["env_steps_per_s"] for r in bench["raw"] if r["batch"] == c["batch"] and not r["per_world_phi"]]

@@ -37,6 +37,7 @@ from wr2l_jax.estimators import smoothed_value_and_gradient
 from wr2l_jax.evaluation import EvalResult, Evaluator, TestSystems, deterministic_act, random_systems
 from wr2l_jax.evaluation.core import chunk_size_for
 from wr2l_jax.ppo.numpy_export import numpy_policy
+from wr2l_jax.train.algorithms import wr2l_survey
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
 
@@ -156,11 +157,10 @@ def _training_programs(trainer: Trainer, state: TrainerState) -> dict[str, tuple
 
     model = trainer.nominal_model
     return {
-        "phase_one": (trainer.phase_one, (state, key)),
+        "phase_one": (lambda s, k: trainer.phase_one(s, k, wr2l_survey(trainer, s)), (state, key)),
         "gradient": (gradient, (state, key)),
         "ppo_run": (lambda p, m, k: trainer.ppo.run(p, m, k, cfg.ppo_iterations), (state.ppo, model, key)),
         "rollout": (trainer.ppo.collect, (state.ppo, model, key)),
-        "nominal_eval": (trainer.nominal_return, (state.ppo, key)),
         "h0_estimate": (lambda k: trainer.estimate_ball(trainer.collect_bucket(k), k), (key,)),
     }
 
@@ -179,12 +179,12 @@ def _training_result(
     tc, wr2l = cfg.train, cfg.train.wr2l
     ppo_steps = tc.ppo_iterations * tc.ppo.static.batch_size
     adversary_steps = int(np.asarray(chunk_metrics["adversary_env_steps"])[0])
-    steps = {"ppo": ppo_steps, "adversary": adversary_steps, "nominal_eval": trainer.eval_env_steps}
+    # The return at φ0 is played in Phase I's first batch (the survey), so the adversary's steps hold it.
+    steps = {"ppo": ppo_steps, "adversary": adversary_steps}
     steps["total"] = sum(steps.values())
     per_outer = {
         "phase_one": pieces["phase_one"],
         "phase_two": pieces["ppo_run"],
-        "nominal_eval": pieces["nominal_eval"],
     }
     measured = sum(per_outer.values())
     sps = steps["total"] / chunk_s

@@ -87,16 +87,20 @@ class Algorithm:
     learner_config: type | None = None
 
 
-def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    # Phase I's first batch also plays the deterministic policy at φ0 (the return_nominal metric, with the
-    # trainer's key for it) and the stochastic one at the ball's probe set: no rollout of their own in the program.
+def wr2l_survey(trainer: Trainer, state: TrainerState) -> Survey:
+    """What WR²L's Phase I plays in its first batch beside its own points: the deterministic policy at φ0 (the
+    ``return_nominal`` metric, with the trainer's key for it), then the sampled policy at the ball's probe set
+    (``state.probes``), so neither has a rollout of its own in the program."""
     probes = state.probes.shape[0]
-    survey = Survey(
+    return Survey(
         points=jnp.concatenate([jnp.zeros_like(state.x)[None], state.probes]),
         keys=jnp.stack([trainer.iteration_keys(state).nominal] * (probes + 1)),
         deterministic=jnp.arange(probes + 1) == 0,
     )
-    adversary = trainer.phase_one(state, key, survey)
+
+
+def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
+    adversary = trainer.phase_one(state, key, wr2l_survey(trainer, state))
     on_probes = adversary.survey[1:]
     metrics = {
         "return_nominal": adversary.survey[0],
