@@ -41,7 +41,7 @@ def learn(
     task_name: str, seeds: list[int], budget: int, chunks: int, profile: str, max_train_s: float | None, on_chunk=None
 ) -> dict:
     """Train ``seeds`` of PPO at φ0 on ``task_name`` in one vmapped program; returns the curves and timings."""
-    task = make(task_name) if task_name.startswith("cartpole") else make(task_name, profile=profile)
+    task = make(task_name, profile=profile)
     config = default_config(task_name, "gpu")
     iterations = max(chunks, budget // config.static.batch_size)
     per_chunk = iterations // chunks

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from wr2l_jax.baselines.config import RARLConfig
-from wr2l_jax.baselines.forces import FORCED_BODIES, PushedCartPole, forced_task
+from wr2l_jax.baselines.forces import PushedCartPole, forced_task
 from wr2l_jax.baselines.rarl import AgentPair, agent_batch, make_rarl
 from wr2l_jax.envs import make
 from wr2l_jax.ppo import PPOStatic
 from wr2l_jax.ppo.rollout import Transition
+from wr2l_jax.tasks import TASKS
 
 TINY = RARLConfig(
     PPOStatic(num_envs=4, num_steps=16, num_minibatches=2, update_epochs=2, num_iterations=2), adv_force=2.0
@@ -43,7 +44,7 @@ def test_forces_on_an_mjx_task_are_bounded_and_move_it():
 def test_forced_tasks_per_task_and_errors():
     for name in ("hopper", "walker2d", "halfcheetah"):
         forced = forced_task(make(name), None, 5.0)
-        assert forced.bodies == FORCED_BODIES[name] and forced.adversary_size == 2 * len(forced.bodies)
+        assert forced.bodies == TASKS[name].force_bodies and forced.adversary_size == 2 * len(forced.bodies)
     with pytest.raises(ValueError, match=r"body 'tail' is not a body of hopper; allowed: torso, thigh, leg, foot"):
         forced_task(make("hopper"), ("torso", "tail"), 5.0)
     with pytest.raises(ValueError, match="continuous actions"):

@@ -13,10 +13,6 @@ import difflib
 from collections.abc import Mapping
 from typing import Any
 
-# The tasks a config's ``env`` may name. Kept here, in a module that imports nothing heavy, so that the command
-# line's parser can offer them without importing JAX (``wr2l_jax.envs`` re-exports them as ``TASK_NAMES``).
-TASK_NAMES = ("cartpole", "cartpole_discrete", "inverted_pendulum", "hopper", "walker2d", "halfcheetah")
-
 
 def paths(obj: Any, prefix: str = "") -> list[str]:
     """Every settable dotted path under ``obj`` (leaves only; a mapping counts as one leaf)."""

@@ -26,17 +26,6 @@ import numpy as np
 FORMAT = "wr2l_jax.policy"
 VERSION = 1
 
-# The Gymnasium environment each task reproduces. Gymnasium's CartPole-v1 is discrete: the continuous ``cartpole``
-# drives it with a push of |a| times the full force (see wr2l_jax.gym_twin).
-GYM_IDS = {
-    "cartpole": "CartPole-v1",
-    "cartpole_discrete": "CartPole-v1",
-    "inverted_pendulum": "InvertedPendulum-v5",
-    "hopper": "Hopper-v5",
-    "walker2d": "Walker2d-v5",
-    "halfcheetah": "HalfCheetah-v5",
-}
-
 Layers = tuple[tuple[np.ndarray, np.ndarray], ...]  # ((kernel [in, out], bias [out]), ...) in call order
 
 

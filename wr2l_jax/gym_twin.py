@@ -23,7 +23,8 @@ from wr2l_jax.envs.base import Task
 from wr2l_jax.envs.cartpole import CartPoleModel
 from wr2l_jax.envs.mjx_tasks import MjxTask, set_profile
 from wr2l_jax.episodes import Episodes
-from wr2l_jax.export import GYM_IDS, NumpyPolicy
+from wr2l_jax.export import NumpyPolicy
+from wr2l_jax.tasks import TASKS
 
 
 def model_with(task: Task, values: Mapping[str, float]) -> Any:
@@ -42,7 +43,7 @@ def write_mujoco(mj_model: mujoco.MjModel, task: MjxTask, model: Any) -> None:
     then ``mj_setConst`` recomputes in float64 the constants that derive from them.
     """
     if mj_model.nbody != task.mj_model.nbody or not np.array_equal(mj_model.body_mass, task.mj_model.body_mass):
-        raise ValueError(f"Gymnasium's {GYM_IDS[task.name]} model is not {task.spec.xml}: its bodies differ")
+        raise ValueError(f"Gymnasium's {TASKS[task.name].gym_id} model is not {task.spec.xml}: its bodies differ")
     base = task.base_model
     changed = 0
     for (path, new), old in zip(jax.tree_util.tree_leaves_with_path(model), jax.tree.leaves(base), strict=True):
@@ -81,7 +82,7 @@ class _Push(gymnasium.ActionWrapper):
 def make_env(task: Task, model: Any, render_mode: str | None = None) -> gymnasium.Env:
     """Gymnasium's environment of ``task`` with the φ of ``model`` (the task's model, e.g. from
     :func:`model_with`) and, for MJX tasks, the task's solver profile."""
-    env = gymnasium.make(GYM_IDS[task.name], render_mode=render_mode)
+    env = gymnasium.make(TASKS[task.name].gym_id, render_mode=render_mode)
     if isinstance(task, MjxTask):
         write_mujoco(env.unwrapped.model, task, model)
         set_profile(env.unwrapped.model, task.profile)
@@ -130,7 +131,7 @@ def record_video(task: Task, model: Any, policy: NumpyPolicy, seed: int, path: s
     except Exception as err:  # each backend fails its own way (ImportError, mujoco.FatalError, GL errors, ...)
         backend = os.environ.get("MUJOCO_GL") or "(unset)"
         raise VideoError(
-            f"rendering {GYM_IDS[task.name]} failed with MUJOCO_GL={backend}: {type(err).__name__}: "
+            f"rendering {TASKS[task.name].gym_id} failed with MUJOCO_GL={backend}: {type(err).__name__}: "
             f"{err}; allowed: MUJOCO_GL=egl or MUJOCO_GL=osmesa with that library installed "
             f"(CartPole-v1 renders with pygame: pip install 'gymnasium[classic-control]')"
         ) from err

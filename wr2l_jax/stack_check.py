@@ -21,7 +21,7 @@ import time
 import traceback
 from importlib import metadata
 
-from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax.tasks import TASK_NAMES
 
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-core", "mujoco-mjx", "brax", "flax", "optax", "gymnasium")
 TOLERANCE = 1e-3  # max |MJX − CPU MuJoCo| of qpos, qvel after one env step from φ0's reset state (float32)

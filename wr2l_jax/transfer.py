@@ -12,9 +12,10 @@ from wr2l_jax.envs.base import Task
 from wr2l_jax.envs.mjx_tasks import MjxTask
 from wr2l_jax.episodes import Episodes, PolicyFn, play_episodes
 from wr2l_jax.evaluation.runs import LoadedRun, run_meta
-from wr2l_jax.export import GYM_IDS, NumpyPolicy
+from wr2l_jax.export import NumpyPolicy
 from wr2l_jax.gym_twin import make_env, play
 from wr2l_jax.ppo.numpy_export import numpy_policy
+from wr2l_jax.tasks import TASKS
 
 
 def run_policy(run: LoadedRun) -> NumpyPolicy:
@@ -23,7 +24,7 @@ def run_policy(run: LoadedRun) -> NumpyPolicy:
     meta = {
         **run_meta(run),
         "task": task.name,
-        "gym_id": GYM_IDS[task.name],
+        "gym_id": TASKS[task.name].gym_id,
         "obs_size": task.obs_size,
         "action_size": task.action_size,
         "num_actions": task.num_actions,

@@ -274,7 +274,7 @@ class RARLConfig(PPOConfig):
 
     Attributes:
       adv_force: the bound F ≥ 0 (newtons) of every force component the adversary applies.
-      bodies: the bodies it pushes; ``None`` takes the task's (:data:`wr2l_jax.baselines.forces.FORCED_BODIES`).
+      bodies: the bodies it pushes; ``None`` takes the task's (the ``force_bodies`` of its :mod:`wr2l_jax.tasks` entry).
       protagonist_iterations: N_μ, protagonist PPO iterations (each a fresh rollout) per RARL iteration.
       adversary_iterations: N_ν, adversary PPO iterations after them. One RARL iteration simulates
         ``(N_μ + N_ν) · num_envs · num_steps`` env steps.

@@ -8,7 +8,7 @@ take one horizontal force, so there the adversary's push on the cart adds to the
 rewards (the protagonist's action pays the control cost) and terminations are the task's own.
 
 Per task, the bodies of RARL (Pinto et al. 2017) and its environments' bound of 5 N (``adv_max_force``):
-:data:`FORCED_BODIES`.
+the ``force_bodies`` of the task's :mod:`wr2l_jax.tasks` entry.
 """
 
 from __future__ import annotations
@@ -23,14 +23,9 @@ import numpy as np
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.cartpole import CartPole, CartPoleModel
 from wr2l_jax.envs.mjx_tasks import MjxTask
+from wr2l_jax.tasks import TASKS
 
-FORCED_BODIES = {
-    "cartpole": ("cart",),
-    "inverted_pendulum": ("pole",),
-    "hopper": ("torso", "foot"),
-    "walker2d": ("torso", "foot", "foot_left"),
-    "halfcheetah": ("torso", "bfoot", "ffoot"),
-}
+FORCED_TASKS = tuple(name for name, entry in TASKS.items() if entry.force_bodies)
 _PLANE = np.array([0, 2])  # xfrc_applied columns of the world x and z force components
 
 
@@ -109,15 +104,16 @@ class PushedCartPole(CartPole):
 
 
 def forced_task(task: Task, bodies: tuple[str, ...] | None, max_force: float) -> Task:
-    """``task`` with the adversary's pushes on ``bodies`` (``None``: :data:`FORCED_BODIES`), bound ``max_force``.
+    """``task`` with the adversary's pushes on ``bodies`` (``None``: its task entry's ``force_bodies``), bound
+    ``max_force``.
 
     The result has ``protagonist_size``, ``adversary_size``, ``bodies`` and ``max_force`` besides the task API.
     """
     if task.discrete_actions:
         raise ValueError(
-            f"rarl needs continuous actions; task {task.name!r} has discrete ones; allowed: {', '.join(FORCED_BODIES)}"
+            f"rarl needs continuous actions; task {task.name!r} has discrete ones; allowed: {', '.join(FORCED_TASKS)}"
         )
-    bodies = FORCED_BODIES.get(task.name) if bodies is None else tuple(bodies)
+    bodies = (TASKS[task.name].force_bodies or None) if bodies is None else tuple(bodies)
     if isinstance(task, CartPole):
         if bodies != ("cart",):
             raise ValueError(
@@ -125,5 +121,5 @@ def forced_task(task: Task, bodies: tuple[str, ...] | None, max_force: float) ->
             )
         return PushedCartPole(max_force)
     if not isinstance(task, MjxTask) or bodies is None:
-        raise ValueError(f"no adversarial forces for task {task.name!r}; allowed: {', '.join(FORCED_BODIES)}")
+        raise ValueError(f"no adversarial forces for task {task.name!r}; allowed: {', '.join(FORCED_TASKS)}")
     return ForcedMjxTask(task, bodies, max_force)

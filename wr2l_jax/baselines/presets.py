@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from wr2l_jax import tasks
 from wr2l_jax.baselines.config import (
     ActionRobustConfig,
     ActionRobustHyper,
@@ -53,7 +54,8 @@ from wr2l_jax.baselines.config import (
 from wr2l_jax.ppo.presets import default_config as ppo_default
 
 ALGOS = ("ddpg", "pr-mdp", "nr-mdp", "trpo", "rarl", "epopt-traj")
-TASKS = ("cartpole", "inverted_pendulum", "hopper", "walker2d", "halfcheetah")
+# The tasks with presets of their own (the discrete cart-pole takes the cart-pole's: its ``presets_of``).
+TASKS = tuple(name for name, entry in tasks.TASKS.items() if entry.presets_of == name)
 
 _AR_DDPG_STATIC = DDPGStatic(
     num_envs=4,

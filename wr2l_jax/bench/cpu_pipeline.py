@@ -20,16 +20,6 @@ import numpy as np
 
 from wr2l_jax.export import NumpyPolicy
 
-# The Gymnasium twin of each task. ``cartpole`` has none with the same dynamics: InvertedPendulum-v5 has its
-# observation and action shapes (4, 1), so ``--quick`` can exercise the CPU pipeline with cartpole's network.
-GYM_IDS = {
-    "hopper": "Hopper-v5",
-    "walker2d": "Walker2d-v5",
-    "halfcheetah": "HalfCheetah-v5",
-    "inverted_pendulum": "InvertedPendulum-v5",
-    "cartpole": "InvertedPendulum-v5",
-}
-
 
 class CpuRun(NamedTuple):
     """One timed CPU measurement: ``steps`` env steps (physics steps only, resets excluded), ``episodes`` ended,

@@ -30,17 +30,17 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from wr2l_jax.bench.cpu_pipeline import GYM_IDS, CpuPipeline, CpuRun
+from wr2l_jax.bench.cpu_pipeline import CpuPipeline, CpuRun
 from wr2l_jax.bench.physics import ThroughputCase, compile_all, median_seconds, throughput_program
 from wr2l_jax.envs.base import Task
 from wr2l_jax.estimators import smoothed_value_and_gradient
 from wr2l_jax.evaluation import EvalResult, Evaluator, TestSystems, deterministic_act, random_systems
 from wr2l_jax.evaluation.core import chunk_size_for
 from wr2l_jax.ppo.numpy_export import numpy_policy
+from wr2l_jax.tasks import CPU_PIPELINE_TASKS, TASKS
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
 
-MJX_TASKS = ("hopper", "walker2d", "halfcheetah", "inverted_pendulum")
 SCHEMA = 1
 
 
@@ -89,8 +89,8 @@ def bench_config(env: str | None = None, quick: bool = False, batch: int | None 
     """The paper-scale bench of ``env`` (default hopper), or with ``quick`` the CPU-sized one (default cartpole:
     an MJX hopper compiles for minutes on a CPU)."""
     env = env or ("cartpole" if quick else "hopper")
-    if env not in GYM_IDS:
-        raise ValueError(f"env = {env!r}; allowed: {', '.join(GYM_IDS)}")
+    if env not in CPU_PIPELINE_TASKS:
+        raise ValueError(f"env = {env!r}; allowed: {', '.join(CPU_PIPELINE_TASKS)}")
     cores = os.cpu_count() or 1
     if quick:
         return BenchConfig(
@@ -108,7 +108,7 @@ def bench_config(env: str | None = None, quick: bool = False, batch: int | None 
             repeats=2,
             batch=batch,
         )
-    raw_tasks = tuple(dict.fromkeys((env, *MJX_TASKS)))
+    raw_tasks = tuple(dict.fromkeys((env, *(t.name for t in TASKS.values() if t.solver_profiles))))
     return BenchConfig(
         env=env,
         quick=False,
@@ -324,7 +324,8 @@ def _cpu_result(cfg: BenchConfig, trainer: Trainer, state: TrainerState) -> dict
 
     from wr2l_jax.envs.mjx_tasks import PROFILES
 
-    gym_id = GYM_IDS[cfg.env]
+    entry = TASKS[cfg.env]
+    gym_id = entry.cpu_pipeline_id
     space = gymnasium.make(gym_id).action_space
     # The box of the Gymnasium env it drives (cartpole's network drives InvertedPendulum-v5 here).
     policy = dataclasses.replace(
@@ -333,7 +334,7 @@ def _cpu_result(cfg: BenchConfig, trainer: Trainer, state: TrainerState) -> dict
         action_high=space.high.astype(np.float32),
     )
     # The same solver caps as the MJX profile, so both sides simulate the same physics (cartpole has no profile).
-    profile = PROFILES[cfg.train.profile] if cfg.env in MJX_TASKS else PROFILES["gym"]
+    profile = PROFILES[cfg.train.profile] if entry.solver_profiles else PROFILES["gym"]
     envs = cfg.cpu_workers * cfg.cpu_envs_per_worker
     rollout_steps = -(-cfg.train.ppo.static.batch_size // envs)  # ceil: at least one PPO batch in all
     with CpuPipeline(
@@ -343,7 +344,7 @@ def _cpu_result(cfg: BenchConfig, trainer: Trainer, state: TrainerState) -> dict
         rollout = cpu.rollout(rollout_steps)
     return {
         "gym_id": gym_id,
-        "same_task": cfg.env != "cartpole",
+        "same_task": gym_id == entry.gym_id,
         "solver_profile": profile.name,
         "systems": "nominal (the Gymnasium XML); per-step cost does not depend on φ",
         "workers": cfg.cpu_workers,

@@ -23,8 +23,7 @@ from wr2l_jax.envs import make
 
 @functools.cache
 def _task(name: str, profile: str):
-    # cartpole is pure JAX: it has no solver profile (``wr2l bench --quick`` measures it).
-    return make(name) if name.startswith("cartpole") else make(name, profile=profile)
+    return make(name, profile=profile)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,7 +15,7 @@ import json
 import os
 
 from wr2l_jax.cli.common import epsilon
-from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax.tasks import TASK_NAMES
 
 
 def _config(args: argparse.Namespace):

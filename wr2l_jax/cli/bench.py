@@ -7,7 +7,7 @@ import json
 import os
 import shlex
 
-from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax.tasks import CPU_PIPELINE_TASKS, TASK_NAMES
 
 
 def _command(args: argparse.Namespace) -> str:
@@ -50,11 +50,11 @@ def _compile_report(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.compile is not None:
         return _compile_report(args)
+    if args.env is not None and args.env not in CPU_PIPELINE_TASKS:
+        raise ValueError(
+            f"--env {args.env}: no Gymnasium twin to compare with; allowed: {', '.join(CPU_PIPELINE_TASKS)}"
+        )
     # Imported here so that `wr2l --help` and the other commands do not pay for JAX and the tasks.
-    from wr2l_jax.bench.cpu_pipeline import GYM_IDS
-
-    if args.env is not None and args.env not in GYM_IDS:
-        raise ValueError(f"--env {args.env}: no Gymnasium twin to compare with; allowed: {', '.join(GYM_IDS)}")
     from wr2l_jax.bench.harness import bench_config, format_table, run_bench
 
     cfg = bench_config(args.env, quick=args.quick, batch=args.batch)

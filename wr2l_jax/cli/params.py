@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax.tasks import TASK_NAMES
 
 
 def _params_rows(task, set_name: str | None) -> list[dict]:

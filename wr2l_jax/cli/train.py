@@ -14,8 +14,8 @@ import sys
 from typing import Any
 
 from wr2l_jax.cli.common import add_devices_option, epsilon, preset_of
-from wr2l_jax.config_paths import TASK_NAMES
 from wr2l_jax.progress import phase
+from wr2l_jax.tasks import TASK_NAMES
 
 # The built-in algorithms as `--algo` offers them, spelled out because their table
 # (wr2l_jax.train.algorithms.ALGORITHMS) imports JAX, which `--help` must not wait for; tests/test_cli_behaviour.py

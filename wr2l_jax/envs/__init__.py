@@ -2,25 +2,22 @@
 
 from __future__ import annotations
 
-from wr2l_jax.config_paths import TASK_NAMES
+from wr2l_jax import tasks
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import ParamEntry, Parameterization, ParamSpec
+from wr2l_jax.tasks import TASK_NAMES
 
 __all__ = ["EnvState", "Task", "ParamEntry", "ParamSpec", "Parameterization", "make", "TASK_NAMES"]
 
 
-def make(name: str, **kwargs) -> Task:
-    """The task called ``name`` (one of :data:`TASK_NAMES`); MJX tasks take ``profile="gym"|"fast"``."""
-    if name == "cartpole":
-        from wr2l_jax.envs.cartpole import CartPole
+def make(name: str, profile: str | None = None) -> Task:
+    """The task called ``name`` (one of :data:`TASK_NAMES`, built as its :mod:`wr2l_jax.tasks` entry says).
 
-        return CartPole(discrete=False, **kwargs)
-    if name == "cartpole_discrete":
-        from wr2l_jax.envs.cartpole import CartPole
-
-        return CartPole(discrete=True, **kwargs)
-    if name in TASK_NAMES:
-        from wr2l_jax.envs.mjx_tasks import make_mjx_task
-
-        return make_mjx_task(name, **kwargs)
-    raise ValueError(f"unknown task {name!r}; allowed: {', '.join(TASK_NAMES)}")
+    ``profile`` chooses the constraint solver's settings (``"gym"``, ``"fast"``, ...: the MJX tasks' ``PROFILES``;
+    None: the default) of a task that has a solver; the others have no solver to set (the cart-pole is pure JAX)
+    and ignore it, so a caller passes its configured profile whatever the task."""
+    entry = tasks.get(name)
+    kwargs = dict(entry.options)
+    if entry.solver_profiles and profile is not None:
+        kwargs["profile"] = profile
+    return entry.load_class()(**kwargs)

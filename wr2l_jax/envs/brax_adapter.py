@@ -14,7 +14,8 @@ import jax.numpy as jnp
 from brax.envs import base as brax_base
 from brax.envs import register_environment
 
-from wr2l_jax.envs import TASK_NAMES, make
+from wr2l_jax.envs import make
+from wr2l_jax.tasks import TASKS
 
 
 class FixedPhiBraxEnv(brax_base.Env):
@@ -60,9 +61,7 @@ class FixedPhiBraxEnv(brax_base.Env):
 def register() -> list[str]:
     """Register ``wr2l_<task>`` for every continuous-action task; returns the registered names."""
     names = []
-    for task in TASK_NAMES:
-        if task == "cartpole_discrete":
-            continue
+    for task in (name for name, entry in TASKS.items() if not entry.discrete_actions):
         name = f"wr2l_{task}"
         register_environment(name, lambda task=task, **kw: FixedPhiBraxEnv(task, **kw))
         names.append(name)

@@ -354,12 +354,3 @@ class InvertedPendulum(MjxTask):
 
     def zero_metrics(self, zero):
         return {"reward_survive": zero}
-
-
-_TASKS = {cls.name: cls for cls in (Hopper, Walker2d, HalfCheetah, InvertedPendulum)}
-
-
-def make_mjx_task(name: str, profile: str = DEFAULT_PROFILE) -> MjxTask:
-    if name not in _TASKS:
-        raise ValueError(f"unknown MJX task {name!r}; allowed: {', '.join(_TASKS)}")
-    return _TASKS[name](profile=profile)

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
+from wr2l_jax.tasks import TASK_NAMES, TASKS
 
 SCALES = ("paper", "gpu")
 
@@ -43,8 +44,6 @@ _GPU = PPOStatic(num_envs=2048, num_steps=32, num_minibatches=32, update_epochs=
 _PRESETS: dict[tuple[str, str], PPOConfig] = {
     ("cartpole", "paper"): _CARTPOLE,
     ("cartpole", "gpu"): _CARTPOLE,
-    ("cartpole_discrete", "paper"): _CARTPOLE,
-    ("cartpole_discrete", "gpu"): _CARTPOLE,
     # 1M env steps: InvertedPendulum-v5 is solved (1,000) well within it by standard PPO.
     ("inverted_pendulum", "paper"): PPOConfig(
         dataclasses.replace(_MUJOCO_PAPER, num_iterations=122), _MUJOCO_PAPER_HYPER
@@ -77,7 +76,8 @@ def default_config(task_name: str, scale: str = "paper") -> PPOConfig:
     """The default configuration of ``task_name`` at ``scale`` (one of :data:`SCALES`)."""
     if scale not in SCALES:
         raise ValueError(f"unknown scale {scale!r}; allowed: {', '.join(SCALES)}")
-    tasks = sorted({t for t, _ in _PRESETS})
-    if (task_name, scale) not in _PRESETS:
-        raise ValueError(f"no PPO preset for task {task_name!r}; allowed: {', '.join(tasks)}")
-    return _PRESETS[(task_name, scale)]
+    # A task that takes another's presets (the discrete cart-pole) is looked up under that one.
+    owner = TASKS[task_name].presets_of if task_name in TASKS else task_name
+    if (owner, scale) not in _PRESETS:
+        raise ValueError(f"no PPO preset for task {task_name!r}; allowed: {', '.join(TASK_NAMES)}")
+    return _PRESETS[(owner, scale)]

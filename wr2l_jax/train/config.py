@@ -12,7 +12,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from wr2l_jax import config_paths
+from wr2l_jax import config_paths, tasks
 from wr2l_jax.adversary import PERTURBATIONS
 from wr2l_jax.baselines.config import (
     LEARNER_PARTS,
@@ -230,7 +230,7 @@ class TrainConfig:
         parameterization.vector(dict(self.phi0))  # raises on unknown names and out-of-bounds values
 
     def task(self):
-        return make(self.env) if self.env.startswith("cartpole") else make(self.env, profile=self.profile)
+        return make(self.env, profile=self.profile)
 
     def parameterization(self, task=None):
         task = task or self.task()
@@ -337,21 +337,14 @@ def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
     wanted = algorithms.get(algo).learner_config
     if wanted is None:
         return {}
-    env = base.env if base.env != "cartpole_discrete" else "cartpole"
-    learner = _on_ppo_shapes(baseline_default(algo, env), base.ppo, base.env_steps_per_outer)
+    learner = _on_ppo_shapes(baseline_default(algo, tasks.get(base.env).presets_of), base.ppo, base.env_steps_per_outer)
     per_outer = max(1, round(base.env_steps_per_outer / learner_steps_per_iteration(learner)))
     static = dataclasses.replace(learner.static, num_iterations=per_outer * base.outer_iterations)
     return {"learner": dataclasses.replace(learner, static=static), "ppo_iterations": per_outer}
 
 
-# Paper references: hopper and walker2d are trained around a torso density of 1750 (Figs. 3, 4).
-_PAPER_PHI0 = {"hopper": {"torso.density": 1750.0}, "walker2d": {"torso.density": 1750.0}}
-# ε of the paper's 2D experiments (Fig. 4, middle column), in its units: W on raw successor states (state_scale
-# "raw"), which does not depend on how φ is coordinatised. The paper gives none for the pendulum: 0.4 is the radius
-# of our measured-ball sweep (0.01-25) whose WR²L was the most robust at the PPO budget, its measured ball reaching
-# 0.38-0.91 m (docs/results/fig2_inverted_pendulum.md); the cart-pole keeps the fallback 0.01.
-_PAPER_EPSILON = {"hopper": 0.003, "walker2d": 0.1, "halfcheetah": 0.005, "inverted_pendulum": 0.4}
-_PAPER_PARAMS = {"inverted_pendulum": "1d", "cartpole": "1d", "cartpole_discrete": "1d"}
+# The ε of a task whose entry has no paper ε (the cart-poles).
+_FALLBACK_EPSILON = 0.01
 
 
 def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
@@ -364,20 +357,20 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
         raise ValueError(f"preset = {name!r}; allowed: {', '.join(PRESETS)}")
     if env not in TASK_NAMES:
         raise ValueError(f"env = {env!r}; allowed: {', '.join(TASK_NAMES)}")
-    params = _PAPER_PARAMS.get(env, "2d")
+    entry = tasks.get(env)
     if name == "paper":
         ppo = default_config(env, "gpu")
         ppo_iterations = 10
         outer = max(1, ppo.static.num_iterations // ppo_iterations)
         base = TrainConfig(
             env=env,
-            params=params,
-            phi0=_PAPER_PHI0.get(env, {}),
+            params=entry.paper_params,
+            phi0=dict(entry.paper_phi0),
             outer_iterations=outer,
             ppo_iterations=ppo_iterations,
             chunk=1,
             ppo=ppo,
-            wr2l=WR2LConfig(epsilon=_PAPER_EPSILON.get(env, 0.01)),
+            wr2l=WR2LConfig(epsilon=_FALLBACK_EPSILON if entry.paper_epsilon is None else entry.paper_epsilon),
         )
     else:
         ppo = PPOConfig(
@@ -386,8 +379,8 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
         )
         base = TrainConfig(
             env=env,
-            params=params,
-            phi0=_PAPER_PHI0.get(env, {}),
+            params=entry.paper_params,
+            phi0=dict(entry.paper_phi0),
             outer_iterations=4,
             ppo_iterations=2,
             chunk=2,

@@ -37,8 +37,8 @@ from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
-from wr2l_jax.config_paths import TASK_NAMES
 from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
+from wr2l_jax.tasks import TASK_NAMES
 from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.plots import plot_run
