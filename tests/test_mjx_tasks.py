@@ -18,13 +18,10 @@ import pytest
 
 from tests.mujoco_oracle import compiled_model, rollout
 from wr2l_jax.envs import make
+from wr2l_jax.tasks import TASKS
 
-GYM_IDS = {
-    "hopper": "Hopper-v5",
-    "walker2d": "Walker2d-v5",
-    "halfcheetah": "HalfCheetah-v5",
-    "inverted_pendulum": "InvertedPendulum-v5",
-}
+# The MJX tasks, each against the Gymnasium environment its table entry names (the id exported policies drive).
+GYM_IDS = {name: entry.gym_id for name, entry in TASKS.items() if entry.solver_profiles}
 STEPS = 120
 # float64 on both sides. Observed: ~1e-13 on the locomotion tasks; up to ~1.4e-6 on the pendulum resting on its
 # joint limit, where both solvers stop at opt.tolerance (1e-8 on the cost) with slightly different iterates.
