@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from wr2l_jax import compile_cache, config_paths
+from wr2l_jax import algorithm_table, compile_cache, config_paths
 from wr2l_jax.config_paths import parse_assignments
 from wr2l_jax.evaluation.core import EvalResult, summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
@@ -35,7 +35,6 @@ from wr2l_jax.evaluation.stats import format_summary, sample_std, seed_summary
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.run import latest_checkpoint, train_runs
 
-BASELINES = ("ppo", "dr", "epopt", "epopt-traj", "trpo", "rarl", "ddpg", "pr-mdp", "nr-mdp")
 DEFAULT_BASELINES = ("ppo", "dr", "epopt")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(REPO, "docs", "results")
@@ -60,6 +59,7 @@ EVAL_SIZES = {
 
 def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    baselines = [name for name in algorithm_table.ENTRIES if name != "wr2l"]  # read now: rows registered since count
     p.add_argument(
         "--preset",
         choices=("smoke", "paper"),
@@ -85,14 +85,14 @@ def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
     p.add_argument(
         "--baselines",
         nargs="*",
-        choices=BASELINES,
+        choices=baselines,
         default=list(DEFAULT_BASELINES),
         help=f"baselines trained beside WR²L (default: {' '.join(DEFAULT_BASELINES)}); none: WR²L alone",
     )
     p.add_argument(
         "--algos",
         nargs="*",
-        choices=("wr2l", *BASELINES),
+        choices=("wr2l", *baselines),
         default=None,
         help="train only these algorithms' missing runs in this call (the others enter the table if their runs are "
         "already complete): a figure split over several device calls",

@@ -13,26 +13,24 @@ import jax
 import numpy as np
 import pytest
 
-from wr2l_jax.baselines import default_config, make_action_robust, make_ddpg, make_rarl, make_trpo
+from wr2l_jax.algorithm_table import ENTRIES
 from wr2l_jax.envs import make
+from wr2l_jax.train import algorithms
 
-MAKERS = {
-    "ddpg": make_ddpg,
-    "pr-mdp": make_action_robust,
-    "nr-mdp": make_action_robust,
-    "trpo": make_trpo,
-    "rarl": make_rarl,
-}
+# Every algorithm with a learner of its own that trains at φ0; EPOpt's trajectory CVaR learns under random systems
+# (tests/test_baselines_epopt.py).
+LEARNERS = [name for name in ENTRIES if algorithms.get(name).learner is not None and name != "epopt-traj"]
 CHUNKS = 10
 THRESHOLD = 450.0  # of the cart-pole's 500
 
 
-@pytest.mark.parametrize("algo", list(MAKERS))
+@pytest.mark.parametrize("algo", LEARNERS)
 def test_baseline_reaches_the_threshold_on_the_cartpole(algo):
     task = make("cartpole")
     model = task.base_model
-    config = default_config(algo, "cartpole")
-    learner = MAKERS[algo](config, task)
+    algorithm = algorithms.get(algo)
+    config = algorithm.default("cartpole")
+    learner = algorithm.learner(config, task)
     run = jax.jit(lambda state, key: learner.run(state, model, key, config.static.num_iterations // CHUNKS))
     evaluate = jax.jit(lambda state, key: learner.evaluate(state, model, key, num_episodes=16).mean())
     for seed in range(2):

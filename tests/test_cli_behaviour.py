@@ -253,11 +253,27 @@ def test_the_command_line_does_not_import_jax_before_a_command_runs():
     assert proc.stdout.strip() == "[]", proc.stdout + proc.stderr
 
 
-def test_the_parser_lists_every_algorithm_with_its_description():
-    from wr2l_jax.cli.train import BUILTIN_ALGORITHMS
-    from wr2l_jax.train.algorithms import ALGORITHMS
+def test_the_parser_lists_every_algorithm_with_its_description_and_flags():
+    from wr2l_jax.algorithm_table import ENTRIES
 
-    assert dict(BUILTIN_ALGORITHMS) == {a.name: a.description for a in ALGORITHMS.values()}
+    code, out, _ = _main(["train", "--help"])
+    text = "".join(out.split())  # argparse wraps the help, at spaces and after hyphens
+    assert code == 0
+    for entry in ENTRIES.values():
+        assert "".join(f"{entry.name}: {entry.description}".split()) in text
+        for flag in entry.flags:
+            assert f"--{flag.dest.replace('_', '-')}" in text
+
+
+def test_a_flag_of_another_algorithms_settings_is_refused():
+    from wr2l_jax.cli import build_parser
+    from wr2l_jax.cli.train import train_overrides
+
+    args = build_parser().parse_args(["train", "--env", "cartpole", "--algo", "ppo", "--alpha", "0.2"])
+    with pytest.raises(ValueError, match=r"--alpha sets a setting of pr-mdp, nr-mdp, not of algo 'ppo'"):
+        train_overrides(args)
+    args = build_parser().parse_args(["train", "--env", "cartpole", "--algo", "nr-mdp", "--alpha", "0.2"])
+    assert train_overrides(args)["learner.hyper.alpha"] == 0.2
 
 
 def test_the_parser_names_the_compile_cache_variable_of_compile_cache():

@@ -2,10 +2,11 @@
 
 import pytest
 
+from wr2l_jax.algorithm_table import ENTRIES
 from wr2l_jax.cli import build_parser
 from wr2l_jax.cli.train import train_overrides
 from wr2l_jax.config_paths import parse_assignments
-from wr2l_jax.train.algorithms import ALGORITHMS
+from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import TrainConfig, preset
 
 
@@ -55,13 +56,14 @@ def test_set_on_the_command_line_wins_over_the_flags():
         parse_assignments(["wr2l.epsilon"])
 
 
-@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+@pytest.mark.parametrize("algo", sorted(ENTRIES))
 def test_config_json_round_trips_for_every_algorithm(algo):
     config = preset("hopper", "smoke", algo=algo)
     assert TrainConfig.from_json(config.to_json()) == config
-    if ALGORITHMS[algo].learner_config is not None:  # a baseline's own learner, at the PPO budget
+    wanted = algorithms.get(algo).learner_config
+    if wanted is not None:  # a baseline's own learner, at the PPO budget
         ppo = preset("hopper", "smoke", algo="ppo")
-        assert isinstance(config.learner, ALGORITHMS[algo].learner_config)
+        assert isinstance(config.learner, wanted)
         # Budgets round to the nearest whole unit of an iteration: for EPOpt's whole episodes, a batch of them.
         unit = config.learner.static.num_steps if algo == "epopt-traj" else ppo.env_steps_per_outer
         assert abs(config.env_steps_per_outer - ppo.env_steps_per_outer) <= 0.5 * max(unit, ppo.env_steps_per_outer)

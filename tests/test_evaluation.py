@@ -274,3 +274,21 @@ def test_cli_random_and_grid(runs, tmp_path):
 def test_cli_errors_name_the_bad_value(runs, args, match, capsys):
     assert main(["eval", runs[1], *args]) == 2
     assert match in capsys.readouterr().err
+
+
+def test_each_algorithm_labels_its_runs_by_the_setting_that_tells_them_apart():
+    from wr2l_jax.evaluation.runs import algo_label
+
+    expected = {
+        "wr2l": "wr2l ε=0.01",
+        "ppo": "ppo",
+        "dr": "dr ±0.5",
+        "epopt": "epopt ±0.5 worst 0.1",
+        "epopt-traj": "epopt-traj ±0.5 worst 0.1",
+        "trpo": "trpo",
+        "rarl": "rarl F=1",
+        "ddpg": "ddpg",
+        "pr-mdp": "pr-mdp α=0.1",
+        "nr-mdp": "nr-mdp α=0.1",
+    }
+    assert {algo: algo_label(preset("cartpole", "smoke", algo=algo)) for algo in expected} == expected

@@ -6,7 +6,17 @@ import pathlib
 PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "wr2l_jax"
 # Lowest first; a module may import its own layer and those below it.
 LAYERS = [
-    {"tasks", "envs", "config_paths", "compile_cache", "sharding", "export", "cpu_safety", "progress"},
+    {
+        "tasks",
+        "algorithm_table",
+        "envs",
+        "config_paths",
+        "compile_cache",
+        "sharding",
+        "export",
+        "cpu_safety",
+        "progress",
+    },
     {"coords", "estimators"},
     {"wasserstein", "episodes", "adversary", "ball_reach"},
     {"ppo"},

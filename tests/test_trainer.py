@@ -15,7 +15,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from wr2l_jax import algorithm_table
+from wr2l_jax.algorithm_table import AlgorithmEntry
 from wr2l_jax.episodes import episode_returns
+from wr2l_jax.train.algorithms import Algorithm, Worlds
 from wr2l_jax.train.config import RandomizationConfig, TrainConfig, WR2LConfig, preset
 from wr2l_jax.train.randomization import num_selected, sample_systems, worst_fraction
 from wr2l_jax.train.run import restore_checkpoint, train_run, train_runs
@@ -344,27 +347,29 @@ def test_runs_trained_together_equal_runs_trained_alone(cartpole_run, tmp_path):
         )
 
 
+def _shorter_pole(trainer, state, key):
+    x = jnp.full_like(state.x, -0.2)
+    return Worlds(
+        model=trainer.model_at(x),
+        x=x,
+        worst_return=jnp.asarray(jnp.nan),
+        metrics={"adversary_env_steps": jnp.asarray(0, jnp.int32)},
+    )
+
+
+# What ``shorter`` does: PPO at 0.8 × the pole (registered by the test below).
+SHORTER = Algorithm(_shorter_pole)
+
+
 def test_a_registered_algorithm_trains_through_the_same_trainer():
     """One new table entry is a whole baseline: the config accepts its name and the trainer runs it."""
-    from wr2l_jax.train import algorithms
-    from wr2l_jax.train.algorithms import Algorithm, Worlds
-
-    def shorter_pole(trainer, state, key):
-        x = jnp.full_like(state.x, -0.2)
-        return Worlds(
-            model=trainer.model_at(x),
-            x=x,
-            worst_return=jnp.asarray(jnp.nan),
-            metrics={"adversary_env_steps": jnp.asarray(0, jnp.int32)},
-        )
-
-    entry = algorithms.register(Algorithm("shorter", shorter_pole, description="PPO at 0.8 × the pole"))
+    entry = algorithm_table.register(AlgorithmEntry("shorter", f"{__name__}:SHORTER", "PPO at 0.8 × the pole"))
     try:
         config = preset("cartpole", "smoke", algo="shorter", outer_iterations=2, chunk=2)
         _, metrics = jax.jit(make_train(config))(jax.random.PRNGKey(0))
         np.testing.assert_allclose(np.asarray(metrics["phi"])[:, 0], 0.8, rtol=1e-6)
         assert int(metrics["env_steps"][-1]) == 2 * config.env_steps_per_outer
     finally:
-        del algorithms.ALGORITHMS[entry.name]
+        del algorithm_table.ENTRIES[entry.name]
     with pytest.raises(ValueError, match="algo = 'shorter'; allowed: wr2l, ppo, dr, epopt"):
         preset("cartpole", "smoke", algo="shorter")

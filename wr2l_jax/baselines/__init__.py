@@ -2,8 +2,8 @@
 RARL and EPOpt's trajectory-level CVaR. Each learner mirrors :class:`wr2l_jax.ppo.train.PPO`: ``init(key, model,
 hyper=None)``, ``run(state, model, key, num_iterations)`` (one ``lax.scan``), ``act_fn(state, deterministic=True)``
 (the test-time policy: no adversary) and ``evaluate(state, model, key, num_episodes)``, all pure and jittable with
-the model an argument; ``make_<algo>(config, task, model_axes=None)`` builds one, :func:`default_config` gives
-per-task settings.
+the model an argument; ``make_<algo>(config, task, model_axes=None)`` builds one, :mod:`~wr2l_jax.baselines.presets`
+gives per-task settings (one function per baseline).
 """
 
 from wr2l_jax.baselines.action_robust import ActionRobustDDPG, ActionRobustState, make_action_robust
@@ -22,12 +22,11 @@ from wr2l_jax.baselines.config import (
 )
 from wr2l_jax.baselines.ddpg import DDPG, DDPGState, make_ddpg
 from wr2l_jax.baselines.epopt import TrajectoryCVaR, make_trajectory_cvar
-from wr2l_jax.baselines.presets import ALGOS, TASKS, default_config
+from wr2l_jax.baselines.presets import TASKS
 from wr2l_jax.baselines.rarl import RARL, RARLState, make_rarl
 from wr2l_jax.baselines.trpo import TRPO, make_trpo
 
 __all__ = [
-    "ALGOS",
     "DDPG",
     "RARL",
     "TASKS",
@@ -48,7 +47,6 @@ __all__ = [
     "TRPOStatic",
     "TrajectoryCVaR",
     "TrajectoryCVaRConfig",
-    "default_config",
     "make_action_robust",
     "make_ddpg",
     "make_rarl",

@@ -177,6 +177,11 @@ class DDPGConfig:
     def __post_init__(self):
         self.hyper.validate()
 
+    @property
+    def steps_per_iteration(self) -> int:
+        """Env steps one iteration simulates."""
+        return self.static.steps_per_iteration
+
 
 @dataclasses.dataclass(frozen=True)
 class ActionRobustStatic(DDPGStatic):
@@ -326,14 +331,3 @@ class TrajectoryCVaRConfig(PPOConfig):
             isinstance(self.warmup_iterations, int) and self.warmup_iterations >= 0
         ):
             raise ValueError(f"warmup_iterations = {self.warmup_iterations!r}; allowed: an integer >= 0")
-
-
-# Each learner config's (static, hyper) classes, so a config can be rebuilt from its dataclasses.asdict (a run
-# directory's config.json).
-LEARNER_PARTS = {
-    DDPGConfig: (DDPGStatic, DDPGHyper),
-    ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper),
-    TRPOConfig: (TRPOStatic, TRPOHyper),
-    RARLConfig: (PPOStatic, PPOHyper),
-    TrajectoryCVaRConfig: (PPOStatic, PPOHyper),
-}

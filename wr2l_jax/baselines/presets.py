@@ -53,7 +53,6 @@ from wr2l_jax.baselines.config import (
 )
 from wr2l_jax.ppo.presets import default_config as ppo_default
 
-ALGOS = ("ddpg", "pr-mdp", "nr-mdp", "trpo", "rarl", "epopt-traj")
 # The tasks with presets of their own (the discrete cart-pole takes the cart-pole's: its ``presets_of``).
 TASKS = tuple(name for name, entry in tasks.TASKS.items() if entry.presets_of == name)
 
@@ -105,14 +104,38 @@ _RARL_CARTPOLE = RARLConfig(
 )
 
 
+def _check(algo: str, task: str) -> None:
+    if task not in TASKS:
+        raise ValueError(f"no {algo} preset for task {task!r}; allowed: {', '.join(TASKS)}")
+
+
+def ddpg(task: str) -> DDPGConfig:
+    """DDPG's default on ``task`` (one of :data:`TASKS`)."""
+    _check("ddpg", task)
+    return _DDPG[task]
+
+
 def _action_robust(task: str, kind: str) -> ActionRobustConfig:
+    _check(f"{kind}-mdp", task)
     ddpg = _DDPG[task]
     adversary_updates = max(1, ddpg.static.updates_per_iteration // 10)
     static = ActionRobustStatic(**dataclasses.asdict(ddpg.static), kind=kind, adversary_updates=adversary_updates)
     return ActionRobustConfig(static, ActionRobustHyper(**dataclasses.asdict(ddpg.hyper), alpha=0.1))
 
 
-def _trpo(task: str) -> TRPOConfig:
+def pr_mdp(task: str) -> ActionRobustConfig:
+    """PR-MDP's default on ``task`` (one of :data:`TASKS`)."""
+    return _action_robust(task, "pr")
+
+
+def nr_mdp(task: str) -> ActionRobustConfig:
+    """NR-MDP's default on ``task`` (one of :data:`TASKS`)."""
+    return _action_robust(task, "nr")
+
+
+def trpo(task: str) -> TRPOConfig:
+    """TRPO's default on ``task`` (one of :data:`TASKS`)."""
+    _check("trpo", task)
     if task == "cartpole":
         return _TRPO_CARTPOLE
     ppo = ppo_default(task)
@@ -121,7 +144,9 @@ def _trpo(task: str) -> TRPOConfig:
     )
 
 
-def _rarl(task: str) -> RARLConfig:
+def rarl(task: str) -> RARLConfig:
+    """RARL's default on ``task`` (one of :data:`TASKS`)."""
+    _check("rarl", task)
     if task == "cartpole":
         return _RARL_CARTPOLE
     ppo = ppo_default(task)
@@ -129,26 +154,11 @@ def _rarl(task: str) -> RARLConfig:
     return RARLConfig(dataclasses.replace(ppo.static, num_iterations=half), ppo.hyper, adv_force=5.0)
 
 
-def _trajectory_cvar(task: str) -> TrajectoryCVaRConfig:
-    """PPO's paper preset updating on the worst 10 % of 160 whole episodes per iteration (EPOpt's ε = 0.1)."""
+def trajectory_cvar(task: str) -> TrajectoryCVaRConfig:
+    """EPOpt's trajectory-level CVaR on ``task`` (one of :data:`TASKS`): PPO's paper preset updating on the worst
+    10 % of 160 whole episodes per iteration (EPOpt's ε = 0.1)."""
+    _check("epopt-traj", task)
     ppo = ppo_default(task)
     steps = 500 if task == "cartpole" else 1000  # the tasks' episode limits
     static = dataclasses.replace(ppo.static, num_envs=160, num_steps=steps, num_minibatches=32)
     return TrajectoryCVaRConfig(static, ppo.hyper, fraction=0.1)
-
-
-def default_config(
-    algo: str, task: str
-) -> DDPGConfig | ActionRobustConfig | TRPOConfig | RARLConfig | TrajectoryCVaRConfig:
-    """The default configuration of baseline ``algo`` (one of :data:`ALGOS`) on ``task`` (one of :data:`TASKS`)."""
-    if algo not in ALGOS:
-        raise ValueError(f"unknown baseline {algo!r}; allowed: {', '.join(ALGOS)}")
-    if task not in TASKS:
-        raise ValueError(f"no {algo} preset for task {task!r}; allowed: {', '.join(TASKS)}")
-    if algo == "ddpg":
-        return _DDPG[task]
-    if algo in ("pr-mdp", "nr-mdp"):
-        return _action_robust(task, algo[:2])
-    if algo == "epopt-traj":
-        return _trajectory_cvar(task)
-    return _trpo(task) if algo == "trpo" else _rarl(task)

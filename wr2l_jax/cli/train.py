@@ -13,55 +13,51 @@ import os
 import sys
 from typing import Any
 
+from wr2l_jax import algorithm_table
+from wr2l_jax.algorithm_table import Flag
 from wr2l_jax.cli.common import add_devices_option, epsilon, preset_of
 from wr2l_jax.progress import phase
 from wr2l_jax.tasks import TASK_NAMES
 
-# The built-in algorithms as `--algo` offers them, spelled out because their table
-# (wr2l_jax.train.algorithms.ALGORITHMS) imports JAX, which `--help` must not wait for; tests/test_cli_behaviour.py
-# holds the two equal. An algorithm registered in-process before the parser is built is offered too.
-BUILTIN_ALGORITHMS = (
-    ("wr2l", "Phase I moves phi to the worst case inside the Wasserstein ball, PPO trains there"),
-    ("ppo", "PPO at phi0 (no adversary)"),
-    ("dr", "domain randomisation: every episode under its own random phi"),
-    ("epopt", "EPOpt: episodes under the worst-scoring fraction of random systems"),
-    ("epopt-traj", "EPOpt's trajectory-level CVaR: whole episodes under random systems, PPO on the worst fraction"),
-    ("trpo", "TRPO at phi0 (natural gradient by conjugate gradients, KL-constrained line search)"),
-    ("rarl", "RARL at phi0: a PPO adversary pushes named bodies with bounded forces, zero-sum"),
-    ("ddpg", "DDPG at phi0 (replay buffer on the device, target networks)"),
-    ("pr-mdp", "PR-MDP (AR-DDPG): with probability alpha an adversary's action replaces the agent's"),
-    ("nr-mdp", "NR-MDP (AR-DDPG): the executed action is (1 - alpha) a + alpha a_adversary"),
-)
-
-# The flags that set one config field each: parsed argument -> dotted path.
-FIELD_FLAGS = {
-    "seed": "seed",
-    "epsilon": "wr2l.epsilon",
-    "randomize": "randomization.half_width",
-    "epopt_fraction": "randomization.fraction",
-    "epopt_candidates": "randomization.candidates",
-    "alpha": "learner.hyper.alpha",
-    "adv_force": "learner.adv_force",
-}
+# The flags that set one config field each whatever the algorithm: parsed argument -> dotted path. An algorithm's
+# own settings have their flags in its row of the algorithm table.
+DEFAULT_ALGO = "wr2l"
+FIELD_FLAGS = {"seed": "seed", "epsilon": "wr2l.epsilon"}
 
 
-def _algorithms() -> dict[str, str]:
-    table = sys.modules.get("wr2l_jax.train.algorithms")
-    registered = {a.name: a.description for a in table.ALGORITHMS.values()} if table else {}
-    return dict(BUILTIN_ALGORITHMS) | registered
+def _option(dest: str) -> str:
+    return f"--{dest.replace('_', '-')}"
 
 
-def _given_fields(args: argparse.Namespace, algo: str | None) -> dict[str, tuple[str, Any]]:
-    """Each config field a flag sets: dotted path -> (the flag, its value); ``--set`` last, so it wins."""
+def _algorithm_flags() -> dict[str, list[tuple[str, Flag]]]:
+    """Each algorithm flag of the table: its ``dest`` -> ``[(algorithm, flag), ...]`` of the rows that have it."""
+    out: dict[str, list[tuple[str, Flag]]] = {}
+    for entry in algorithm_table.ENTRIES.values():
+        for flag in entry.flags:
+            out.setdefault(flag.dest, []).append((entry.name, flag))
+    return out
+
+
+def _given_fields(args: argparse.Namespace, algo: str) -> dict[str, tuple[str, Any]]:
+    """Each config field a flag sets for ``algo``: dotted path -> (the flag, its value); ``--set`` last, so it
+    wins. A flag of another algorithm's settings is refused."""
     from wr2l_jax.config_paths import parse_assignments
 
     given = {
-        path: (f"--{name.replace('_', '-')}", getattr(args, name))
+        path: (_option(name), getattr(args, name))
         for name, path in FIELD_FLAGS.items()
         if getattr(args, name) is not None
     }
-    if algo == "epopt-traj" and "randomization.fraction" in given:  # its CVaR fraction belongs to its learner
-        given["learner.fraction"] = given.pop("randomization.fraction")
+    own = {flag.dest: flag for flag in algorithm_table.get(algo).flags}
+    for dest, users in _algorithm_flags().items():
+        if getattr(args, dest) is None:
+            continue
+        if dest not in own:
+            owners = ", ".join(name for name, _ in users)
+            raise ValueError(
+                f"{_option(dest)} sets a setting of {owners}, not of algo {algo!r}; allowed: --algo {owners}"
+            )
+        given[own[dest].path] = (_option(dest), getattr(args, dest))
     if args.params:
         given["params"] = ("--params", args.params if "," not in args.params else tuple(args.params.split(",")))
     return given | {path: (f"--set {path}", value) for path, value in parse_assignments(args.set).items()}
@@ -70,7 +66,7 @@ def _given_fields(args: argparse.Namespace, algo: str | None) -> dict[str, tuple
 def train_overrides(args: argparse.Namespace, algo: str | None = None) -> dict:
     """The config changes ``wr2l train``'s flags ask for, as dotted paths (``--set`` last, so it wins); ``algo``:
     the algorithm they are for when ``--algo`` is not given (a resumed run's)."""
-    fields = _given_fields(args, args.algo or algo)
+    fields = _given_fields(args, args.algo or algo or DEFAULT_ALGO)
     return ({"algo": args.algo} if args.algo else {}) | {path: value for path, (_, value) in fields.items()}
 
 
@@ -130,7 +126,7 @@ def _config(args: argparse.Namespace, backend: str):
     from wr2l_jax.train.config import preset
     from wr2l_jax.train.run import load_config
 
-    what = f"wr2l train: {args.env}, algo {args.algo or 'wr2l'}"
+    what = f"wr2l train: {args.env}, algo {args.algo or DEFAULT_ALGO}"
     out = args.out
     if out is None or not args.resume:
         name = args.preset
@@ -143,7 +139,7 @@ def _config(args: argparse.Namespace, backend: str):
                 )
         with phase(f"{what}, preset {name}, on {backend} — building the task"):
             changes = train_overrides(args)
-            config = preset(args.env, name, algo=changes.pop("algo", "wr2l")).override(changes)
+            config = preset(args.env, name, algo=changes.pop("algo", DEFAULT_ALGO)).override(changes)
         out = out or os.path.join("runs", f"{config.env}-{config.algo}-{name}-seed{config.seed}")
         if not args.resume:
             return config, out
@@ -177,12 +173,12 @@ def cmd_train(args: argparse.Namespace) -> int:
 def add_train(sub) -> None:
     p = sub.add_parser("train", help="train WR2L (or a baseline) and write a run directory")
     p.add_argument("--env", default=None, choices=TASK_NAMES, help="the task (required unless --resume --out DIR)")
-    algorithms = _algorithms()
+    entries = algorithm_table.ENTRIES.values()
     p.add_argument(
         "--algo",
         default=None,
-        choices=list(algorithms),
-        help="default wr2l; " + "; ".join(f"{name}: {about}" for name, about in algorithms.items()),
+        choices=[e.name for e in entries],
+        help=f"default {DEFAULT_ALGO}; " + "; ".join(f"{e.name}: {e.description}" for e in entries),
     )
     p.add_argument(
         "--preset",
@@ -192,36 +188,14 @@ def add_train(sub) -> None:
     )
     p.add_argument("--epsilon", type=epsilon, default=None, help="radius ε ≥ 0 of the Wasserstein ball")
     p.add_argument("--params", default=None, help="parameter set (1d, 2d, high, all) or comma-separated names")
-    p.add_argument(
-        "--randomize",
-        type=float,
-        default=None,
-        help="dr/epopt: half-width of the box of random phi, relative to phi0 (default 0.5)",
-    )
-    p.add_argument(
-        "--epopt-fraction",
-        type=float,
-        default=None,
-        help="epopt: the worst fraction of the candidates PPO trains on (default 0.1)",
-    )
-    p.add_argument(
-        "--epopt-candidates",
-        type=int,
-        default=None,
-        help="epopt: random systems scored per outer iteration (default 64)",
-    )
-    p.add_argument(
-        "--alpha",
-        type=float,
-        default=None,
-        help="pr-mdp/nr-mdp: the adversary's probability (PR) or mixture weight (NR) (default 0.1)",
-    )
-    p.add_argument(
-        "--adv-force",
-        type=float,
-        default=None,
-        help="rarl: the bound of every force component the adversary applies, in newtons (default 5)",
-    )
+    for dest, users in _algorithm_flags().items():
+        helps = {flag.help for _, flag in users}
+        about = (
+            f"{'/'.join(name for name, _ in users)}: {helps.pop()}"
+            if len(helps) == 1
+            else "; ".join(f"{name}: {flag.help}" for name, flag in users)
+        )
+        p.add_argument(_option(dest), type=users[0][1].type, default=None, help=about)
     p.add_argument("--seed", type=int, default=None, help="run seed (default the preset's, 0)")
     p.add_argument(
         "--set",

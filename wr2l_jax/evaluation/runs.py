@@ -20,6 +20,7 @@ from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
 from wr2l_jax.evaluation.systems import TestSystems
 from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO
+from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.run import restore_checkpoint
 from wr2l_jax.train.trainer import make_train
@@ -60,21 +61,10 @@ def algo_label(config: TrainConfig) -> str:
 
 
 def algo_detail(config: TrainConfig, sep: str) -> str:
-    """The setting that tells runs of one algorithm apart, e.g. ``ε=0.01`` (WR²L), ``±0.5`` (DR), ``α=0.1``
-    (PR-/NR-MDP), ``F=5`` (RARL); ``sep`` joins it to the name; empty for the others."""
-    r, learner = config.randomization, config.learner
-    detail = {
-        "wr2l": f"ε={config.wr2l.epsilon:g}",
-        "dr": f"±{r.half_width:g}",
-        "epopt": f"±{r.half_width:g} worst {r.fraction:g}",
-    }.get(config.algo)
-    if config.algo in ("pr-mdp", "nr-mdp"):
-        detail = f"α={float(learner.hyper.alpha):g}"
-    elif config.algo == "rarl":
-        detail = f"F={learner.adv_force:g}"
-    elif config.algo == "epopt-traj":
-        detail = f"±{r.half_width:g} worst {learner.fraction:g}"
-    return "" if detail is None else sep + detail
+    """The setting that tells runs of one algorithm apart (its ``Algorithm.detail``), e.g. ``ε=0.01`` (WR²L),
+    ``±0.5`` (DR), ``α=0.1`` (PR-/NR-MDP), ``F=5`` (RARL); ``sep`` joins it to the name; empty for the others."""
+    detail = algorithms.get(config.algo).detail
+    return "" if detail is None else sep + detail(config)
 
 
 def run_label(config: TrainConfig) -> str:
@@ -130,7 +120,7 @@ def config_meta(path: str, c: TrainConfig) -> dict[str, Any]:
         "label": run_label(c),
         "algo": c.algo,
         "seed": c.seed,
-        "epsilon": c.wr2l.epsilon if c.algo == "wr2l" else None,
+        "epsilon": c.wr2l.epsilon if algorithms.get(c.algo).uses_ball else None,
         "params": c.params if isinstance(c.params, str) else list(c.params),
         "phi0": dict(c.phi0),
     }

@@ -158,3 +158,8 @@ class PPOConfig:
 
     def __post_init__(self):
         self.hyper.validate()
+
+    @property
+    def steps_per_iteration(self) -> int:
+        """Env steps one iteration simulates (every learner config has this: the budget's unit)."""
+        return self.static.batch_size

@@ -1,8 +1,8 @@
-"""Training: the configuration (:mod:`.config`), the table of algorithms (:mod:`.algorithms`), the fused trainer
-(:mod:`.trainer`), the sampling baselines' systems (:mod:`.randomization`) and the host loop with its run
-directories (:mod:`.run`)."""
+"""Training: the configuration (:mod:`.config`), what each algorithm does (:mod:`.algorithms`; their names are
+:mod:`wr2l_jax.algorithm_table`), the fused trainer (:mod:`.trainer`), the sampling baselines' systems
+(:mod:`.randomization`) and the host loop with its run directories (:mod:`.run`)."""
 
-from wr2l_jax.train.algorithms import Algorithm, Worlds, register
+from wr2l_jax.train.algorithms import Algorithm, Worlds
 from wr2l_jax.train.config import RandomizationConfig, TrainConfig, WR2LConfig, preset
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
 
@@ -16,5 +16,4 @@ __all__ = [
     "Worlds",
     "make_train",
     "preset",
-    "register",
 ]

@@ -1,15 +1,19 @@
-"""The table of algorithms: what each one does between two PPO phases, behind one contract.
+"""What each algorithm does between two Phase II phases, behind one contract.
 
 Every algorithm is an :class:`Algorithm`: a ``worlds(trainer, state, key) -> Worlds`` function that chooses the
-systems the PPO worlds train under in the coming outer iteration (and what to report about them), plus two flags.
-The trainer (:mod:`wr2l_jax.train.trainer`) does the rest the same way for all of them: the bucket, the PPO
-phase, the metrics, the budget. A new baseline is one new entry::
+systems the PPO worlds train under in the coming outer iteration (and what to report about them), a Phase II
+learner other than PPO where it has one, and its label. The trainer (:mod:`wr2l_jax.train.trainer`) does the rest
+the same way for all of them: the bucket, the PPO phase, the metrics, the budget. Its name, description and flags
+are its row of :mod:`wr2l_jax.algorithm_table`. A new baseline is one new module and one row::
 
+    # my_package/plus10.py
     def my_worlds(trainer, state, key):
         x = 0.1 * jnp.ones_like(state.x)                     # always train at +10 % of every parameter
         return Worlds(model=trainer.model_at(x), x=x, worst_return=jnp.nan, metrics={})
 
-    register(Algorithm("plus10", my_worlds, description="PPO at phi0 * 1.1"))
+    PLUS10 = Algorithm(my_worlds)
+
+    register(AlgorithmEntry("plus10", "my_package.plus10:PLUS10", "PPO at phi0 * 1.1"))
     make_train(preset("cartpole", "smoke", algo="plus10"))
 
 or, without registering, ``make_train(config, algorithm=Algorithm(...))`` (``config.algo`` then only labels it).
@@ -18,12 +22,14 @@ or, without registering, ``make_train(config, algorithm=Algorithm(...))`` (``con
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
+from wr2l_jax import algorithm_table
 from wr2l_jax.adversary import Survey
 from wr2l_jax.baselines import (
     ActionRobustConfig,
@@ -36,6 +42,8 @@ from wr2l_jax.baselines import (
     make_rarl,
     make_trajectory_cvar,
     make_trpo,
+    ppo_shapes,
+    presets,
 )
 from wr2l_jax.train.randomization import Systems, worst_fraction
 
@@ -63,28 +71,32 @@ class Worlds(NamedTuple):
 
 @dataclasses.dataclass(frozen=True)
 class Algorithm:
-    """One row of the table.
+    """What an algorithm does; its name, description and flags are its row of :mod:`wr2l_jax.algorithm_table`.
 
     Attributes:
-      name: what ``TrainConfig.algo`` calls it.
       worlds: ``(trainer, state, key) -> Worlds``, traced inside the outer iteration.
       per_episode_systems: the PPO worlds draw their system at every episode start and keep it to its end
         (:class:`~wr2l_jax.train.randomization.RandomizedTask`); ``worlds`` then returns a ``Systems``.
       uses_ball: estimate H0 and the Wasserstein ball at init (Phase I needs them).
-      description: one line for ``--help`` and the docs.
       learner: ``(TrainConfig.learner, task) -> learner`` for a Phase II learner other than PPO (the PPO contract:
         ``init``, ``run``, ``act_fn``, ``evaluate``, ``task``, ``config``); None trains PPO from
         ``TrainConfig.ppo``.
       learner_config: the type ``TrainConfig.learner`` must have with ``learner`` (None otherwise).
+      default: ``task name -> learner config``, its per-task default (with ``learner``).
+      on_ppo_shapes: ``(learner config, PPOConfig, budget) -> learner config`` for a learner built on PPO's
+        networks and rollouts: the config on PPO's shapes and hyper-parameters, keeping only its own settings,
+        with one iteration spending about ``budget`` env steps where its batch is its own (None: as it is).
+      detail: ``TrainConfig -> str``, the setting that tells its runs apart in labels (``ε=0.01``); None: none.
     """
 
-    name: str
     worlds: Callable[[Trainer, TrainerState, jax.Array], Worlds]
     per_episode_systems: bool = False
     uses_ball: bool = False
-    description: str = ""
     learner: Callable[[Any, Any], Any] | None = None
     learner_config: type | None = None
+    default: Callable[[str], Any] | None = None
+    on_ppo_shapes: Callable[[Any, Any, int], Any] | None = None
+    detail: Callable[[Any], str] | None = None
 
 
 def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
@@ -145,84 +157,55 @@ def _epopt(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
     )
 
 
-ALGORITHMS: dict[str, Algorithm] = {}
+def _randomized(config) -> str:
+    return f"±{config.randomization.half_width:g}"
 
 
-def register(algorithm: Algorithm) -> Algorithm:
-    """Add ``algorithm`` to the table (``TrainConfig(algo=algorithm.name)`` then accepts it); returns it."""
-    ALGORITHMS[algorithm.name] = algorithm
-    return algorithm
-
-
-for _entry in (
-    Algorithm(
-        "wr2l",
-        _wr2l,
-        uses_ball=True,
-        description="Phase I moves phi to the worst case inside the Wasserstein ball, PPO trains there",
-    ),
-    Algorithm("ppo", _nominal, description="PPO at phi0 (no adversary)"),
-    Algorithm(
-        "dr",
-        _domain_randomization,
-        per_episode_systems=True,
-        description="domain randomisation: every episode under its own random phi",
-    ),
-    Algorithm(
-        "epopt",
-        _epopt,
-        per_episode_systems=True,
-        description="EPOpt: episodes under the worst-scoring fraction of random systems",
-    ),
-    Algorithm(
-        "epopt-traj",
-        _domain_randomization,
-        per_episode_systems=True,
-        learner=make_trajectory_cvar,
-        learner_config=TrajectoryCVaRConfig,
-        description="EPOpt's trajectory-level CVaR: whole episodes under random systems, PPO on the worst fraction",
-    ),
-    Algorithm(
-        "trpo",
-        _nominal,
-        learner=make_trpo,
-        learner_config=TRPOConfig,
-        description="TRPO at phi0 (natural gradient by conjugate gradients, KL-constrained line search)",
-    ),
-    Algorithm(
-        "rarl",
-        _nominal,
-        learner=make_rarl,
-        learner_config=RARLConfig,
-        description="RARL at phi0: a PPO adversary pushes named bodies with bounded forces, zero-sum",
-    ),
-    Algorithm(
-        "ddpg",
-        _nominal,
-        learner=make_ddpg,
-        learner_config=DDPGConfig,
-        description="DDPG at phi0 (replay buffer on the device, target networks)",
-    ),
-    Algorithm(
-        "pr-mdp",
-        _nominal,
-        learner=make_action_robust,
-        learner_config=ActionRobustConfig,
-        description="PR-MDP (AR-DDPG): with probability alpha an adversary's action replaces the agent's",
-    ),
-    Algorithm(
-        "nr-mdp",
-        _nominal,
-        learner=make_action_robust,
-        learner_config=ActionRobustConfig,
-        description="NR-MDP (AR-DDPG): the executed action is (1 - alpha) a + alpha a_adversary",
-    ),
-):
-    register(_entry)
+WR2L = Algorithm(_wr2l, uses_ball=True, detail=lambda c: f"ε={c.wr2l.epsilon:g}")
+PPO_AT_PHI0 = Algorithm(_nominal)
+DOMAIN_RANDOMIZATION = Algorithm(_domain_randomization, per_episode_systems=True, detail=_randomized)
+EPOPT = Algorithm(
+    _epopt, per_episode_systems=True, detail=lambda c: f"{_randomized(c)} worst {c.randomization.fraction:g}"
+)
+EPOPT_TRAJECTORY = Algorithm(
+    _domain_randomization,
+    per_episode_systems=True,
+    learner=make_trajectory_cvar,
+    learner_config=TrajectoryCVaRConfig,
+    default=presets.trajectory_cvar,
+    on_ppo_shapes=ppo_shapes.whole_episodes,
+    detail=lambda c: f"{_randomized(c)} worst {c.learner.fraction:g}",
+)
+TRPO = Algorithm(
+    _nominal, learner=make_trpo, learner_config=TRPOConfig, default=presets.trpo, on_ppo_shapes=ppo_shapes.trpo
+)
+RARL = Algorithm(
+    _nominal,
+    learner=make_rarl,
+    learner_config=RARLConfig,
+    default=presets.rarl,
+    on_ppo_shapes=ppo_shapes.same_shapes,
+    detail=lambda c: f"F={c.learner.adv_force:g}",
+)
+DDPG = Algorithm(_nominal, learner=make_ddpg, learner_config=DDPGConfig, default=presets.ddpg)
+_ALPHA = dict(detail=lambda c: f"α={float(c.learner.hyper.alpha):g}")
+PR_MDP = Algorithm(
+    _nominal, learner=make_action_robust, learner_config=ActionRobustConfig, default=presets.pr_mdp, **_ALPHA
+)
+NR_MDP = Algorithm(
+    _nominal, learner=make_action_robust, learner_config=ActionRobustConfig, default=presets.nr_mdp, **_ALPHA
+)
 
 
 def get(name: str) -> Algorithm:
-    """The entry called ``name``; a ``ValueError`` naming the known ones otherwise."""
-    if name not in ALGORITHMS:
-        raise ValueError(f"algo = {name!r}; allowed: {', '.join(ALGORITHMS)}")
-    return ALGORITHMS[name]
+    """The ``Algorithm`` of the row called ``name`` (imported on first use); a ``ValueError`` naming the known
+    ones for an unknown name."""
+    module, _, attr = algorithm_table.get(name).ref.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def learner_configs() -> dict[str, type]:
+    """The learner config types of every registered algorithm by class name (what a run's ``config.json``
+    names)."""
+    types = (get(name).learner_config for name in algorithm_table.ENTRIES)
+    return {t.__name__: t for t in types if t is not None}

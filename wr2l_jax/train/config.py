@@ -9,22 +9,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import typing
 from collections.abc import Mapping
 from typing import Any
 
 from wr2l_jax import config_paths, tasks
 from wr2l_jax.adversary import PERTURBATIONS
-from wr2l_jax.baselines.config import (
-    LEARNER_PARTS,
-    RARLConfig,
-    TrajectoryCVaRConfig,
-    TRPOConfig,
-    TRPOHyper,
-    TRPOStatic,
-)
-from wr2l_jax.baselines.presets import default_config as baseline_default
 from wr2l_jax.envs import TASK_NAMES, make
-from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
+from wr2l_jax.ppo.config import PPOConfig, PPOStatic
 from wr2l_jax.ppo.presets import default_config
 from wr2l_jax.train import algorithms
 from wr2l_jax.train.randomization import DISTRIBUTIONS
@@ -239,7 +231,7 @@ class TrainConfig:
     @property
     def env_steps_per_outer(self) -> int:
         """Env steps Phase II simulates per outer iteration (the budget's unit)."""
-        return self.ppo_iterations * learner_steps_per_iteration(self.ppo if self.learner is None else self.learner)
+        return self.ppo_iterations * (self.ppo if self.learner is None else self.learner).steps_per_iteration
 
     def to_json(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -262,7 +254,9 @@ class TrainConfig:
             randomization=randomization,
             ppo=_learner_from_json(PPOConfig, ppo),
             wr2l=WR2LConfig(**wr2l),
-            learner=None if learner is None else _learner_from_json(LEARNER_CONFIGS[learner.pop("type")], learner),
+            learner=None
+            if learner is None
+            else _learner_from_json(algorithms.learner_configs()[learner.pop("type")], learner),
         )
 
     def override(self, changes: Mapping[str, Any]) -> TrainConfig:
@@ -275,70 +269,29 @@ class TrainConfig:
         return json.dumps(self.to_json(), indent=2, sort_keys=True)
 
 
-# The learner configurations a run directory can hold, by name, with their (static, hyper) classes.
-_PARTS = {PPOConfig: (PPOStatic, PPOHyper), **LEARNER_PARTS}
-LEARNER_CONFIGS = {c.__name__: c for c in _PARTS}
-
-
 def _tuples(values: Mapping[str, Any]) -> dict[str, Any]:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
 
 
 def _learner_from_json(kind: type, data: Mapping[str, Any]):
     """A learner config (``PPOConfig`` or a baseline's) from its ``dataclasses.asdict``."""
-    static, hyper = _PARTS[kind]
+    hints = typing.get_type_hints(kind)  # the classes of its ``static`` and ``hyper`` fields
+    static, hyper = hints["static"], hints["hyper"]
     rest = _tuples({k: v for k, v in data.items() if k not in ("static", "hyper")})
     return kind(static(**_tuples(data["static"])), hyper(**data["hyper"]), **rest)
 
 
-def learner_steps_per_iteration(learner) -> int:
-    """Env steps one iteration of ``learner`` (a ``PPOConfig`` or a baseline's config) simulates."""
-    if hasattr(learner, "steps_per_iteration"):  # RARL: both agents' rollouts
-        return learner.steps_per_iteration
-    static = learner.static
-    return static.steps_per_iteration if hasattr(static, "steps_per_iteration") else static.batch_size
-
-
-def _on_ppo_shapes(learner, ppo: PPOConfig, budget: int):
-    """A TRPO, RARL or trajectory-EPOpt config (all built on PPO's networks and rollouts) on ``ppo``'s network and
-    update shapes and PPO hyper-parameters, keeping only what is its own (TRPO's trust region, RARL's forces and
-    alternation, EPOpt's whole-episode rollouts: as many worlds as spend ``budget`` env steps in one iteration):
-    they compare with PPO at the same batch or budget. Others are returned as they are."""
-    if isinstance(learner, RARLConfig):
-        return dataclasses.replace(learner, static=ppo.static, hyper=ppo.hyper)
-    if isinstance(learner, TrajectoryCVaRConfig):  # whole episodes: the rollout reaches the episode limit
-        steps, split = learner.static.num_steps, ppo.static.num_minibatches
-        multiple = split // math.gcd(split, steps)  # worlds in steps of this keep the batch divisible
-        worlds = max(multiple, multiple * round(budget / steps / multiple))  # one iteration per outer iteration
-        return dataclasses.replace(
-            learner, static=dataclasses.replace(ppo.static, num_envs=worlds, num_steps=steps), hyper=ppo.hyper
-        )
-    if not isinstance(learner, TRPOConfig):
-        return learner
-    own_static = {
-        f.name: getattr(learner.static, f.name)
-        for f in dataclasses.fields(TRPOStatic)
-        if f.name not in {g.name for g in dataclasses.fields(PPOStatic)}
-    }
-    own_hyper = {
-        f.name: getattr(learner.hyper, f.name)
-        for f in dataclasses.fields(TRPOHyper)
-        if f.name not in {g.name for g in dataclasses.fields(PPOHyper)}
-    }
-    return TRPOConfig(
-        TRPOStatic(**dataclasses.asdict(ppo.static), **own_static),
-        TRPOHyper(**dataclasses.asdict(ppo.hyper), **own_hyper),
-    )
-
-
 def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
-    """For a baseline with its own learner: its per-task default (TRPO and RARL on ``base``'s PPO shapes), with
-    as many iterations per outer iteration as spend (about) the same env steps as the PPO budget of ``base``."""
-    wanted = algorithms.get(algo).learner_config
-    if wanted is None:
+    """For a baseline with its own learner: its per-task default (on ``base``'s PPO shapes where it is built on
+    PPO's), with as many iterations per outer iteration as spend (about) the same env steps as the PPO budget of
+    ``base``."""
+    algorithm = algorithms.get(algo)
+    if algorithm.learner_config is None:
         return {}
-    learner = _on_ppo_shapes(baseline_default(algo, tasks.get(base.env).presets_of), base.ppo, base.env_steps_per_outer)
-    per_outer = max(1, round(base.env_steps_per_outer / learner_steps_per_iteration(learner)))
+    learner = algorithm.default(tasks.get(base.env).presets_of)
+    if algorithm.on_ppo_shapes is not None:
+        learner = algorithm.on_ppo_shapes(learner, base.ppo, base.env_steps_per_outer)
+    per_outer = max(1, round(base.env_steps_per_outer / learner.steps_per_iteration))
     static = dataclasses.replace(learner.static, num_iterations=per_outer * base.outer_iterations)
     return {"learner": dataclasses.replace(learner, static=static), "ppo_iterations": per_outer}
 

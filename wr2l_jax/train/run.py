@@ -36,10 +36,10 @@ from jax.sharding import Mesh
 from tensorboardX import SummaryWriter
 from tqdm.auto import tqdm
 
+from wr2l_jax import algorithm_table
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
 from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
-from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.plots import plot_run
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
@@ -76,7 +76,7 @@ def _config_fault(data: Any, err: Exception) -> str:
     """What is wrong with ``data``, a config.json that ``TrainConfig.from_json`` rejected with ``err``."""
     if not isinstance(data, dict):
         return f"expected a JSON object of config fields, got {type(data).__name__}"
-    for name, allowed in (("env", TASK_NAMES), ("algo", tuple(algorithms.ALGORITHMS))):
+    for name, allowed in (("env", TASK_NAMES), ("algo", tuple(algorithm_table.ENTRIES))):
         value = data.get(name, getattr(TrainConfig, name))
         if value not in allowed:
             return f"field {name} = {value!r}: allowed: {', '.join(allowed)}"
