@@ -12,7 +12,7 @@ UV_ENV := UV_PYTHON_DOWNLOADS=never UV_PROJECT_ENVIRONMENT=$(VENV)
 ENV ?= hopper
 ARGS ?=
 
-.PHONY: install lock check-stack check-latest device-wheels test train bench campaign lint clean
+.PHONY: install lock check-stack check-latest device-wheels test test-fast train bench campaign lint clean
 
 $(UV):
 	$(PYTHON) -m venv $(TOOLS)
@@ -46,6 +46,10 @@ device-wheels: $(UV)
 
 test: $(STAMP)
 	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile tests $(ARGS)
+
+# A contributor's loop: the suite less the learning tests (marked slow), which CI's `make test` runs.
+test-fast: $(STAMP)
+	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile -m "not slow" tests $(ARGS)
 
 train: $(STAMP)
 	$(VENV)/bin/wr2l train --env $(ENV) $(ARGS)

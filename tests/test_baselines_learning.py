@@ -17,6 +17,8 @@ from wr2l_jax.algorithm_table import ENTRIES
 from wr2l_jax.envs import make
 from wr2l_jax.train import algorithms
 
+pytestmark = pytest.mark.slow  # learning tests: `make test` runs them, `make test-fast` does not
+
 # Every algorithm with a learner of its own that trains at φ0; EPOpt's trajectory CVaR learns under random systems
 # (tests/test_baselines_epopt.py).
 LEARNERS = [name for name in ENTRIES if algorithms.get(name).learner is not None and name != "epopt-traj"]

@@ -170,6 +170,7 @@ def test_vmap_over_learning_rates(task):
     assert not np.allclose(metrics["loss"][0], metrics["loss"][1])
 
 
+@pytest.mark.slow  # a learning test: `make test` runs it, `make test-fast` does not
 def test_discrete_cartpole_learns_to_near_its_maximum(task):
     """The preset reaches a mean greedy return >= 450 of 500 for two seeds in ~205k env steps each.
 
