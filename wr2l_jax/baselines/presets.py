@@ -159,6 +159,6 @@ def trajectory_cvar(task: str) -> TrajectoryCVaRConfig:
     10 % of 160 whole episodes per iteration (EPOpt's ε = 0.1)."""
     _check("epopt-traj", task)
     ppo = ppo_default(task)
-    steps = 500 if task == "cartpole" else 1000  # the tasks' episode limits
+    steps = tasks.get(task).load_class().max_steps  # whole episodes: the task's episode limit
     static = dataclasses.replace(ppo.static, num_envs=160, num_steps=steps, num_minibatches=32)
     return TrajectoryCVaRConfig(static, ppo.hyper, fraction=0.1)
