@@ -13,9 +13,9 @@ from wr2l_jax.train.config import preset
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def _figure(tmp_path, algo: str, *extra: str) -> subprocess.CompletedProcess:
-    command = [
-        sys.executable,
+def figure_argv(tmp_path, algo: str, baselines: str = "ppo", *extra: str) -> list[str]:
+    """fig2's command line (from the repository root) for a one-seed cart-pole smoke figure in ``tmp_path``."""
+    return [
         "experiments/fig2_pendulum.py",
         "--preset",
         "smoke",
@@ -26,7 +26,7 @@ def _figure(tmp_path, algo: str, *extra: str) -> subprocess.CompletedProcess:
         "--algos",
         algo,
         "--baselines",
-        "ppo",
+        baselines,
         "--set",
         "outer_iterations=2",
         "--runs",
@@ -35,6 +35,10 @@ def _figure(tmp_path, algo: str, *extra: str) -> subprocess.CompletedProcess:
         str(tmp_path),
         *extra,
     ]
+
+
+def _figure(tmp_path, algo: str, *extra: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, *figure_argv(tmp_path, algo, "ppo", *extra)]
     proc = subprocess.run(command, cwd=REPO, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return proc

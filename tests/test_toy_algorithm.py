@@ -7,6 +7,8 @@ import subprocess
 import sys
 import textwrap
 
+from test_figures import figure_argv
+
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 # One process, as a user's script would be: the registration line, then the commands (and figure) it runs.
@@ -21,7 +23,7 @@ DRIVER = textwrap.dedent(
     for argv in {commands!r}:
         if argv[0] == "figure":
             sys.argv = argv[1:]
-            runpy.run_path(argv[1], run_name="__main__")
+            runpy.run_path(argv[1], run_name="__main__")  # fig2's own main, with this process's table
         elif main(argv) != 0:
             sys.exit(f"wr2l {{argv[0]}} failed")
     """
@@ -31,40 +33,9 @@ DRIVER = textwrap.dedent(
 def test_a_registered_toy_algorithm_trains_evaluates_and_enters_a_figure_table(tmp_path):
     run = str(tmp_path / "toy-run")
     commands = [
-        [
-            "train",
-            "--env",
-            "cartpole",
-            "--algo",
-            "toy",
-            "--preset",
-            "smoke",
-            "--set",
-            "outer_iterations=2",
-            "--out",
-            run,
-        ],
+        [*"train --env cartpole --algo toy --preset smoke --set outer_iterations=2 --out".split(), run],
         ["eval", run, "--random", "2", "--episodes", "1", "--max-steps", "20", "--out", str(tmp_path / "eval")],
-        [
-            "figure",
-            os.path.join(REPO, "experiments", "fig2_pendulum.py"),
-            "--preset",
-            "smoke",
-            "--env",
-            "cartpole",
-            "--seeds",
-            "1",
-            "--algos",
-            "toy",
-            "--baselines",
-            "toy",
-            "--set",
-            "outer_iterations=2",
-            "--runs",
-            str(tmp_path / "runs"),
-            "--out",
-            str(tmp_path / "figure"),
-        ],
+        ["figure", *figure_argv(tmp_path / "figure", "toy", "toy")],
     ]
     driver = DRIVER.format(
         tests=os.path.join(REPO, "tests"), experiments=os.path.join(REPO, "experiments"), commands=commands
