@@ -177,6 +177,11 @@ class DDPGConfig:
     def __post_init__(self):
         self.hyper.validate()
 
+    @property
+    def steps_per_iteration(self) -> int:
+        """Env steps one iteration simulates."""
+        return self.static.steps_per_iteration
+
 
 @dataclasses.dataclass(frozen=True)
 class ActionRobustStatic(DDPGStatic):
@@ -274,7 +279,7 @@ class RARLConfig(PPOConfig):
 
     Attributes:
       adv_force: the bound F ≥ 0 (newtons) of every force component the adversary applies.
-      bodies: the bodies it pushes; ``None`` takes the task's (:data:`wr2l_jax.baselines.forces.FORCED_BODIES`).
+      bodies: the bodies it pushes; ``None`` takes the task's (the ``force_bodies`` of its :mod:`wr2l_jax.tasks` entry).
       protagonist_iterations: N_μ, protagonist PPO iterations (each a fresh rollout) per RARL iteration.
       adversary_iterations: N_ν, adversary PPO iterations after them. One RARL iteration simulates
         ``(N_μ + N_ν) · num_envs · num_steps`` env steps.
@@ -326,14 +331,3 @@ class TrajectoryCVaRConfig(PPOConfig):
             isinstance(self.warmup_iterations, int) and self.warmup_iterations >= 0
         ):
             raise ValueError(f"warmup_iterations = {self.warmup_iterations!r}; allowed: an integer >= 0")
-
-
-# Each learner config's (static, hyper) classes, so a config can be rebuilt from its dataclasses.asdict (a run
-# directory's config.json).
-LEARNER_PARTS = {
-    DDPGConfig: (DDPGStatic, DDPGHyper),
-    ActionRobustConfig: (ActionRobustStatic, ActionRobustHyper),
-    TRPOConfig: (TRPOStatic, TRPOHyper),
-    RARLConfig: (PPOStatic, PPOHyper),
-    TrajectoryCVaRConfig: (PPOStatic, PPOHyper),
-}

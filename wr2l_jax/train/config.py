@@ -9,22 +9,14 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import typing
 from collections.abc import Mapping
 from typing import Any
 
-from wr2l_jax import config_paths
+from wr2l_jax import config_paths, tasks
 from wr2l_jax.adversary import PERTURBATIONS
-from wr2l_jax.baselines.config import (
-    LEARNER_PARTS,
-    RARLConfig,
-    TrajectoryCVaRConfig,
-    TRPOConfig,
-    TRPOHyper,
-    TRPOStatic,
-)
-from wr2l_jax.baselines.presets import default_config as baseline_default
 from wr2l_jax.envs import TASK_NAMES, make
-from wr2l_jax.ppo.config import PPOConfig, PPOHyper, PPOStatic
+from wr2l_jax.ppo.config import PPOConfig, PPOStatic
 from wr2l_jax.ppo.presets import default_config
 from wr2l_jax.train import algorithms
 from wr2l_jax.train.randomization import DISTRIBUTIONS
@@ -230,7 +222,7 @@ class TrainConfig:
         parameterization.vector(dict(self.phi0))  # raises on unknown names and out-of-bounds values
 
     def task(self):
-        return make(self.env) if self.env.startswith("cartpole") else make(self.env, profile=self.profile)
+        return make(self.env, profile=self.profile)
 
     def parameterization(self, task=None):
         task = task or self.task()
@@ -239,7 +231,7 @@ class TrainConfig:
     @property
     def env_steps_per_outer(self) -> int:
         """Env steps Phase II simulates per outer iteration (the budget's unit)."""
-        return self.ppo_iterations * learner_steps_per_iteration(self.ppo if self.learner is None else self.learner)
+        return self.ppo_iterations * (self.ppo if self.learner is None else self.learner).steps_per_iteration
 
     def to_json(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -262,7 +254,9 @@ class TrainConfig:
             randomization=randomization,
             ppo=_learner_from_json(PPOConfig, ppo),
             wr2l=WR2LConfig(**wr2l),
-            learner=None if learner is None else _learner_from_json(LEARNER_CONFIGS[learner.pop("type")], learner),
+            learner=None
+            if learner is None
+            else _learner_from_json(algorithms.learner_configs()[learner.pop("type")], learner),
         )
 
     def override(self, changes: Mapping[str, Any]) -> TrainConfig:
@@ -275,83 +269,35 @@ class TrainConfig:
         return json.dumps(self.to_json(), indent=2, sort_keys=True)
 
 
-# The learner configurations a run directory can hold, by name, with their (static, hyper) classes.
-_PARTS = {PPOConfig: (PPOStatic, PPOHyper), **LEARNER_PARTS}
-LEARNER_CONFIGS = {c.__name__: c for c in _PARTS}
-
-
 def _tuples(values: Mapping[str, Any]) -> dict[str, Any]:
     return {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
 
 
 def _learner_from_json(kind: type, data: Mapping[str, Any]):
     """A learner config (``PPOConfig`` or a baseline's) from its ``dataclasses.asdict``."""
-    static, hyper = _PARTS[kind]
+    hints = typing.get_type_hints(kind)  # the classes of its ``static`` and ``hyper`` fields
+    static, hyper = hints["static"], hints["hyper"]
     rest = _tuples({k: v for k, v in data.items() if k not in ("static", "hyper")})
     return kind(static(**_tuples(data["static"])), hyper(**data["hyper"]), **rest)
 
 
-def learner_steps_per_iteration(learner) -> int:
-    """Env steps one iteration of ``learner`` (a ``PPOConfig`` or a baseline's config) simulates."""
-    if hasattr(learner, "steps_per_iteration"):  # RARL: both agents' rollouts
-        return learner.steps_per_iteration
-    static = learner.static
-    return static.steps_per_iteration if hasattr(static, "steps_per_iteration") else static.batch_size
-
-
-def _on_ppo_shapes(learner, ppo: PPOConfig, budget: int):
-    """A TRPO, RARL or trajectory-EPOpt config (all built on PPO's networks and rollouts) on ``ppo``'s network and
-    update shapes and PPO hyper-parameters, keeping only what is its own (TRPO's trust region, RARL's forces and
-    alternation, EPOpt's whole-episode rollouts: as many worlds as spend ``budget`` env steps in one iteration):
-    they compare with PPO at the same batch or budget. Others are returned as they are."""
-    if isinstance(learner, RARLConfig):
-        return dataclasses.replace(learner, static=ppo.static, hyper=ppo.hyper)
-    if isinstance(learner, TrajectoryCVaRConfig):  # whole episodes: the rollout reaches the episode limit
-        steps, split = learner.static.num_steps, ppo.static.num_minibatches
-        multiple = split // math.gcd(split, steps)  # worlds in steps of this keep the batch divisible
-        worlds = max(multiple, multiple * round(budget / steps / multiple))  # one iteration per outer iteration
-        return dataclasses.replace(
-            learner, static=dataclasses.replace(ppo.static, num_envs=worlds, num_steps=steps), hyper=ppo.hyper
-        )
-    if not isinstance(learner, TRPOConfig):
-        return learner
-    own_static = {
-        f.name: getattr(learner.static, f.name)
-        for f in dataclasses.fields(TRPOStatic)
-        if f.name not in {g.name for g in dataclasses.fields(PPOStatic)}
-    }
-    own_hyper = {
-        f.name: getattr(learner.hyper, f.name)
-        for f in dataclasses.fields(TRPOHyper)
-        if f.name not in {g.name for g in dataclasses.fields(PPOHyper)}
-    }
-    return TRPOConfig(
-        TRPOStatic(**dataclasses.asdict(ppo.static), **own_static),
-        TRPOHyper(**dataclasses.asdict(ppo.hyper), **own_hyper),
-    )
-
-
 def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
-    """For a baseline with its own learner: its per-task default (TRPO and RARL on ``base``'s PPO shapes), with
-    as many iterations per outer iteration as spend (about) the same env steps as the PPO budget of ``base``."""
-    wanted = algorithms.get(algo).learner_config
-    if wanted is None:
+    """For a baseline with its own learner: its per-task default (on ``base``'s PPO shapes where it is built on
+    PPO's), with as many iterations per outer iteration as spend (about) the same env steps as the PPO budget of
+    ``base``."""
+    algorithm = algorithms.get(algo)
+    if algorithm.learner_config is None:
         return {}
-    env = base.env if base.env != "cartpole_discrete" else "cartpole"
-    learner = _on_ppo_shapes(baseline_default(algo, env), base.ppo, base.env_steps_per_outer)
-    per_outer = max(1, round(base.env_steps_per_outer / learner_steps_per_iteration(learner)))
+    learner = algorithm.default(tasks.get(base.env).presets_of)
+    if algorithm.on_ppo_shapes is not None:
+        learner = algorithm.on_ppo_shapes(learner, base.ppo, base.env_steps_per_outer)
+    per_outer = max(1, round(base.env_steps_per_outer / learner.steps_per_iteration))
     static = dataclasses.replace(learner.static, num_iterations=per_outer * base.outer_iterations)
     return {"learner": dataclasses.replace(learner, static=static), "ppo_iterations": per_outer}
 
 
-# Paper references: hopper and walker2d are trained around a torso density of 1750 (Figs. 3, 4).
-_PAPER_PHI0 = {"hopper": {"torso.density": 1750.0}, "walker2d": {"torso.density": 1750.0}}
-# ε of the paper's 2D experiments (Fig. 4, middle column), in its units: W on raw successor states (state_scale
-# "raw"), which does not depend on how φ is coordinatised. The paper gives none for the pendulum: 0.4 is the radius
-# of our measured-ball sweep (0.01-25) whose WR²L was the most robust at the PPO budget, its measured ball reaching
-# 0.38-0.91 m (docs/results/fig2_inverted_pendulum.md); the cart-pole keeps the fallback 0.01.
-_PAPER_EPSILON = {"hopper": 0.003, "walker2d": 0.1, "halfcheetah": 0.005, "inverted_pendulum": 0.4}
-_PAPER_PARAMS = {"inverted_pendulum": "1d", "cartpole": "1d", "cartpole_discrete": "1d"}
+# The ε of a task whose entry has no paper ε (the cart-poles).
+_FALLBACK_EPSILON = 0.01
 
 
 def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
@@ -364,20 +310,20 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
         raise ValueError(f"preset = {name!r}; allowed: {', '.join(PRESETS)}")
     if env not in TASK_NAMES:
         raise ValueError(f"env = {env!r}; allowed: {', '.join(TASK_NAMES)}")
-    params = _PAPER_PARAMS.get(env, "2d")
+    entry = tasks.get(env)
     if name == "paper":
         ppo = default_config(env, "gpu")
         ppo_iterations = 10
         outer = max(1, ppo.static.num_iterations // ppo_iterations)
         base = TrainConfig(
             env=env,
-            params=params,
-            phi0=_PAPER_PHI0.get(env, {}),
+            params=entry.paper_params,
+            phi0=dict(entry.paper_phi0),
             outer_iterations=outer,
             ppo_iterations=ppo_iterations,
             chunk=1,
             ppo=ppo,
-            wr2l=WR2LConfig(epsilon=_PAPER_EPSILON.get(env, 0.01)),
+            wr2l=WR2LConfig(epsilon=_FALLBACK_EPSILON if entry.paper_epsilon is None else entry.paper_epsilon),
         )
     else:
         ppo = PPOConfig(
@@ -386,8 +332,8 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
         )
         base = TrainConfig(
             env=env,
-            params=params,
-            phi0=_PAPER_PHI0.get(env, {}),
+            params=entry.paper_params,
+            phi0=dict(entry.paper_phi0),
             outer_iterations=4,
             ppo_iterations=2,
             chunk=2,
