@@ -26,6 +26,9 @@ HESSIANS = ("gauss_newton", "zero_order")
 CONSTRAINTS = ("measured", "model")
 STARTS_FROM = ("last", "phi0")
 PRESETS = ("paper", "smoke")
+# What "the same budget" counts (wr2l_jax.train.budget): Phase II's env steps alone, or those plus Phase I's and
+# EPOpt's scoring steps.
+BUDGETS = ("learning", "total")
 
 
 def _check(value, name, ok, allowed):
@@ -179,6 +182,9 @@ class TrainConfig:
       learner: the Phase II learner's settings for the baselines that are not PPO (``ddpg``, ``pr-mdp``,
         ``nr-mdp``, ``trpo``, ``rarl``: :mod:`wr2l_jax.baselines`); None for the others. ``preset`` fills it with
         the baseline's per-task default at the PPO budget.
+      budget: what the budget counts, one of :data:`BUDGETS`: ``learning`` (Phase II's env steps) or ``total``
+        (Phase I's and EPOpt's scoring steps charged to it too); set by :func:`wr2l_jax.train.budget.charge_budget`,
+        which shrinks ``ppo_iterations`` to match.
     """
 
     env: str = "cartpole"
@@ -194,8 +200,10 @@ class TrainConfig:
     ppo: PPOConfig = PPOConfig()
     wr2l: WR2LConfig = WR2LConfig()
     learner: Any = None
+    budget: str = "learning"
 
     def __post_init__(self):
+        _check(self.budget, "budget", lambda v: v in BUDGETS, ", ".join(BUDGETS))
         if self.env not in TASK_NAMES:
             raise ValueError(f"env = {self.env!r}; allowed: {', '.join(TASK_NAMES)}")
         algorithm = algorithms.get(self.algo)  # raises for an unknown name, listing the table

@@ -6,7 +6,8 @@ Run directory::
     metrics.jsonl    one JSON object per outer iteration
     tb/              TensorBoard event files of the same metrics
     checkpoints/     orbax checkpoints of the TrainerState, one per chunk (the last two kept)
-    summary.json     final returns, the worst-case φ by name, W(φ), env steps, wall-clock
+    summary.json     final returns, the worst-case φ by name, W(φ), env steps (Phase II's, and every simulated step
+                     by purpose: wr2l_jax.train.budget), the budget mode, wall-clock
     curves.png, phi.png
 
 A non-finite metric or parameter stops the run with a clear message before anything of that chunk is saved, so
@@ -40,6 +41,7 @@ from wr2l_jax import algorithm_table
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
 from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
+from wr2l_jax.train.budget import budget_summary, final_steps, simulated_steps
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.plots import plot_run
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
@@ -443,7 +445,12 @@ def _train(runs: list[RunDir], configs: list[TrainConfig], resume: bool, progres
             state = new_state
             with deferred_interrupt():  # a chunk's metrics, checkpoint and logs are written whole
                 for i, (run, s, chunk_rows) in enumerate(zip(runs, _unstack(state, n), per_run, strict=True)):
+                    charged = sum(r.get("adversary_env_steps", 0) for r in rows[i])
                     for r in chunk_rows:
+                        charged += r.get("adversary_env_steps", 0)
+                        # Every step simulated so far, by the summary's count: curves can be drawn against it.
+                        so_far = simulated_steps(trainer, r["env_steps"], r["outer"], charged)
+                        r["simulated_env_steps"] = so_far["total"]
                         r["wall_s"] = elapsed / len(chunk_rows)
                         simulated = (
                             config.env_steps_per_outer + r.get("adversary_env_steps", 0) + trainer.eval_env_steps
@@ -514,6 +521,8 @@ def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, w
         "wasserstein_model": last.get("wasserstein_model"),
         "wasserstein_measured": last.get("wasserstein_measured"),
         "env_steps": int(state.ppo.env_steps),
+        "simulated_steps": final_steps(trainer, state, rows),
+        "budget": budget_summary(trainer),
         "wall_clock_train_s": wall_train,
         "compile_s": compile_s,
         "wall_clock_s": wall,

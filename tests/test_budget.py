@@ -1,0 +1,85 @@
+"""Every simulated env step of a run, by purpose, against a hand count; the budget mode that charges Phase I's and
+EPOpt's scoring steps to the same total (:mod:`wr2l_jax.train.budget`)."""
+
+import dataclasses
+import json
+import math
+import os
+
+import pytest
+
+from wr2l_jax.train.budget import charge_budget
+from wr2l_jax.train.config import preset
+from wr2l_jax.train.run import train_run
+
+# The cart-pole smoke preset, by hand: 8 worlds x 32 steps per PPO iteration; Phase I 1 iteration of 2 batched
+# J evaluations over max(4 gradient samples, 2 step sizes) + 1 points, each 2 episodes of 50 steps; the return at
+# phi0 2 episodes of 50 steps per outer iteration; a bucket of 4 worlds x 4 steps; 4 outer iterations.
+PPO_ITERATION = 8 * 32
+PHASE_ONE = 1 * 2 * (4 + 1) * 2 * 50
+EVALUATION = 2 * 50
+BUCKET = 4 * 4
+OUTER = 4
+SCORING = 64 * 2 * 50  # EPOpt: 64 candidate systems, each scored by 2 episodes of 50 steps
+
+
+def test_total_budget_takes_the_charged_steps_off_the_learner_in_whole_iterations():
+    config = preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10)
+    charged = charge_budget(config, "total")
+    assert charged.budget == "total"
+    assert charged.ppo_iterations == 10 - math.ceil(PHASE_ONE / PPO_ITERATION) == 6
+    learning = charged.ppo_iterations * PPO_ITERATION
+    assert learning + PHASE_ONE <= 10 * PPO_ITERATION < learning + PPO_ITERATION + PHASE_ONE
+    # Everything but the budget and the iteration count is as it was.
+    assert dataclasses.replace(charged, budget="learning", ppo_iterations=10) == config
+    assert charge_budget(config, "learning") == config
+
+
+def test_total_budget_charges_epopt_its_scoring_episodes_and_nothing_to_ppo():
+    epopt = charge_budget(preset("cartpole", "smoke", algo="epopt", ppo_iterations=30), "total")
+    assert epopt.ppo_iterations == 30 - math.ceil(SCORING / PPO_ITERATION) == 5
+    ppo = preset("cartpole", "smoke", algo="ppo", ppo_iterations=30)
+    assert charge_budget(ppo, "total") == dataclasses.replace(ppo, budget="total")
+
+
+def test_a_baseline_learner_keeps_its_iteration_count_in_step_with_the_budget():
+    rarl = preset("cartpole", "smoke", algo="rarl")
+    charged = charge_budget(rarl, "total")  # RARL simulates nothing to choose its systems: nothing charged
+    assert charged.learner.static.num_iterations == rarl.learner.static.num_iterations
+    assert charged.ppo_iterations == rarl.ppo_iterations
+
+
+def test_a_budget_phase_one_would_exhaust_is_refused_with_what_is_allowed():
+    with pytest.raises(ValueError, match="allowed: a larger ppo_iterations"):
+        charge_budget(preset("cartpole", "smoke", algo="wr2l"), "total")  # 2 x 256 steps < Phase I's 1,000
+    with pytest.raises(ValueError, match="already charged"):
+        charge_budget(charge_budget(preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10), "total"), "total")
+    with pytest.raises(ValueError, match="budget = 'all'; allowed: learning, total"):
+        preset("cartpole", "smoke", budget="all")
+
+
+def test_summary_and_metrics_count_every_simulated_step_as_a_hand_count_does(tmp_path):
+    config = charge_budget(preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10), "total")
+    out = str(tmp_path / "run")
+    summary = train_run(config, out, progress=False)
+    learning = OUTER * 6 * PPO_ITERATION
+    expected = {
+        "learning": learning,
+        "phase_one": OUTER * PHASE_ONE,
+        "evaluation": OUTER * EVALUATION,
+        "bucket": BUCKET,
+        "total": learning + OUTER * (PHASE_ONE + EVALUATION) + BUCKET,
+    }
+    assert summary["simulated_steps"] == expected
+    assert summary["env_steps"] == learning
+    assert summary["budget"] == {
+        "mode": "total",
+        "learning_per_outer": 6 * PPO_ITERATION,
+        "charged_per_outer": PHASE_ONE,
+    }
+    with open(os.path.join(out, "summary.json")) as f:
+        assert json.load(f)["simulated_steps"] == expected
+    with open(os.path.join(out, "metrics.jsonl")) as f:
+        rows = [json.loads(line) for line in f]
+    per_outer = 6 * PPO_ITERATION + PHASE_ONE + EVALUATION
+    assert [r["simulated_env_steps"] for r in rows] == [BUCKET + i * per_outer for i in range(1, OUTER + 1)]

@@ -1,0 +1,105 @@
+"""What a run simulates, by purpose, and what "the same budget" counts.
+
+Every outer iteration simulates env steps for up to four purposes:
+
+- ``learning``: Phase II, the learner's rollouts (``state.ppo.env_steps``; RARL's counts both agents', EPOpt's
+  trajectory variant every step of its whole-episode rollouts, of which it ranks only the first episodes:
+  ``learning_used``).
+- ``phase_one``: WR²L's adversary, its batched return evaluations (``adversary_env_steps``).
+- ``scoring``: EPOpt's episodes that score the candidate systems (``adversary_env_steps``).
+- ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps``).
+
+plus ``bucket``, the (s, a) pairs collected once at φ0. Not counted: the simulation behind H0's estimate and the
+measured-W probes of Phase I's line search (successors of the bucket pairs, one step each).
+
+Budget modes (``TrainConfig.budget``): under ``learning`` every algorithm gets the same Phase II steps and the
+rest is extra; under ``total`` the steps an algorithm spends choosing its systems (Phase I, EPOpt's scoring, at
+their most per outer iteration) are charged to the same total: :func:`charge_budget` takes as many learner
+iterations off each outer iteration as those steps fill (whole iterations, rounded up), so
+``learning + charged <= the learning budget``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+from wr2l_jax.train.config import TrainConfig, learner_steps_per_iteration
+from wr2l_jax.train.trainer import Trainer, make_train
+
+# The algorithms that simulate to choose their systems: the purpose those steps count under, and how many one
+# outer iteration simulates at most (static: a budget mode charges them before the run).
+CHARGED: dict[str, tuple[str, Callable[[Trainer], int]]] = {
+    "wr2l": ("phase_one", lambda t: t.config.wr2l.adversary_iterations * t.adversary_steps_per_iteration),
+    "epopt": ("scoring", lambda t: t.config.randomization.candidates * t.eval_env_steps),
+}
+
+
+def charged_steps_per_outer(trainer: Trainer) -> int:
+    """Env steps one outer iteration of ``trainer`` spends choosing its systems, at most (0 for the algorithms
+    that simulate nothing to choose them)."""
+    entry = CHARGED.get(trainer.config.algo)
+    return 0 if entry is None else entry[1](trainer)
+
+
+def charge_budget(config: TrainConfig, mode: str) -> TrainConfig:
+    """``config`` (a ``learning`` budget) under budget ``mode``: for ``total``, each outer iteration loses the
+    fewest whole learner iterations whose steps cover :func:`charged_steps_per_outer`; a baseline learner's
+    ``num_iterations`` follows. A ValueError where nothing would be left to learn with."""
+    if config.budget != "learning":
+        raise ValueError(f"budget = {config.budget!r} is already charged; allowed: a config with budget 'learning'")
+    if mode == "learning":
+        return config
+    charged = charged_steps_per_outer(make_train(config))
+    per_iteration = learner_steps_per_iteration(config.ppo if config.learner is None else config.learner)
+    kept = config.ppo_iterations - math.ceil(charged / per_iteration)
+    if kept < 1:
+        raise ValueError(
+            f"{config.algo} spends {charged:,} env steps per outer iteration choosing its systems, the whole "
+            f"learning budget of {config.env_steps_per_outer:,}; allowed: a larger ppo_iterations or fewer "
+            f"Phase I / scoring steps"
+        )
+    learner = config.learner
+    if learner is not None:
+        static = dataclasses.replace(learner.static, num_iterations=kept * config.outer_iterations)
+        learner = dataclasses.replace(learner, static=static)
+    return dataclasses.replace(config, budget=mode, ppo_iterations=kept, learner=learner)
+
+
+def simulated_steps(
+    trainer: Trainer, learning: int, outer: int, charged: int, used: int | None = None
+) -> dict[str, int]:
+    """``{purpose: env steps}`` of a run (module doc) after ``outer`` outer iterations, with their ``total``:
+    ``learning`` the learner's steps, ``charged`` the sum of ``adversary_env_steps`` over those iterations, ``used``
+    the steps EPOpt's trajectory variant ranked (None for the others)."""
+    config = trainer.config
+    steps = {"learning": int(learning)}
+    entry = CHARGED.get(config.algo)
+    if entry is not None:
+        steps[entry[0]] = int(charged)
+    steps["evaluation"] = int(outer) * trainer.eval_env_steps
+    steps["bucket"] = config.wr2l.bucket_envs * config.wr2l.bucket_steps
+    total = sum(steps.values())
+    if used is not None:
+        steps["learning_used"] = int(used)
+    return {**steps, "total": total}
+
+
+def final_steps(trainer: Trainer, state: Any, rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
+    """:func:`simulated_steps` of a run's final TrainerState ``state`` and its metric rows (one per outer
+    iteration done)."""
+    charged = sum(r.get("adversary_env_steps", 0) for r in rows)
+    used = getattr(state.ppo, "used_steps", None)  # only EPOpt's trajectory variant counts them
+    return simulated_steps(trainer, state.ppo.env_steps, state.outer, charged, None if used is None else int(used))
+
+
+def budget_summary(trainer: Trainer) -> dict[str, Any]:
+    """What the run's budget counts: its ``mode``, the learner's steps per outer iteration and the steps
+    :func:`charge_budget` charges (or would charge, under ``learning``) per outer iteration."""
+    return {
+        "mode": trainer.config.budget,
+        "learning_per_outer": trainer.config.env_steps_per_outer,
+        "charged_per_outer": charged_steps_per_outer(trainer),
+    }
