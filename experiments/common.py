@@ -32,6 +32,7 @@ from wr2l_jax.evaluation.core import EvalResult, summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, config_meta, evaluate_runs, load_run
 from wr2l_jax.evaluation.stats import format_summary, sample_std, seed_summary
+from wr2l_jax.evaluation.steps import BUDGET_NOTE, budget_cell, steps_cell
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.run import latest_checkpoint, train_runs
 
@@ -337,18 +338,20 @@ def seed_series(label: str, evaluations: Sequence[RunEvaluation]) -> Series:
 TABLE_STATISTICS = ("nominal", "mean", "worst", "cvar10")
 CELL_NOTE = (
     "Cells: mean ± sample std (ddof = 1) over the row's seeds [95 % Student-t interval of the mean]; one seed: no "
-    "spread (n/a)."
+    "spread (n/a). " + BUDGET_NOTE
 )
 
 
 def table_rows(groups: dict[str, list[RunEvaluation]]) -> list[list[str]]:
     """One markdown row per group: its label, its number of seeds, then nominal, mean, worst, CVaR10 each as
-    ``mean ± std [low, high]`` over seeds (:func:`wr2l_jax.evaluation.stats.seed_summary`)."""
+    ``mean ± std [low, high]`` over seeds (:func:`wr2l_jax.evaluation.stats.seed_summary`), then the runs' budget
+    mode and simulated env steps (:mod:`wr2l_jax.evaluation.steps`)."""
     rows = []
     for label, evaluations in groups.items():
         summaries = [summarize(e.result) for e in evaluations]
         cells = [format_summary(seed_summary([s[k] for s in summaries])) for k in TABLE_STATISTICS]
-        rows.append([label, str(len(evaluations)), *cells])
+        runs = [e.meta["run"] for e in evaluations if "run" in e.meta]
+        rows.append([label, str(len(evaluations)), *cells, budget_cell(runs), steps_cell(runs)])
     return rows
 
 
@@ -366,7 +369,10 @@ def overrides_note(s: Setup) -> str:
 
 
 def write_markdown(path: str, title: str, notes: str, sections: Sequence[tuple[str, list[list[str]]]]) -> None:
-    header = "| algorithm | seeds | return at φ0 | mean | worst | CVaR10 |\n|---|---|---|---|---|---|\n"
+    header = (
+        "| algorithm | seeds | return at φ0 | mean | worst | CVaR10 | budget | simulated env steps / seed |\n"
+        "|---|---|---|---|---|---|---|---|\n"
+    )
     with open(path, "w") as f:
         f.write(f"# {title}\n\n{notes}\n\n{CELL_NOTE}\n")
         for heading, rows in sections:

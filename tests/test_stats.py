@@ -121,6 +121,7 @@ def test_the_figure_tables_report_the_sample_std_and_the_t_interval():
     assert row[3].startswith(f"30.0 ± {math.sqrt(200.0):.1f} [")
     assert row[4].startswith("15.0 ± 7.1 [") and row[5] == row[4]
     (one,) = common.table_rows({"one": groups["algo"][:1]})
-    assert one == ["one", "1", "100.0 ± n/a", "20.0 ± n/a", "10.0 ± n/a", "10.0 ± n/a"]
+    # Runs without a run directory have no summary.json: no budget or step count to report.
+    assert one == ["one", "1", "100.0 ± n/a", "20.0 ± n/a", "10.0 ± n/a", "10.0 ± n/a", "n/a", "n/a"]
     band = common.seed_series("algo", groups["algo"]).spread
     np.testing.assert_allclose(band, [math.sqrt(50.0), math.sqrt(450.0)])
