@@ -56,7 +56,7 @@ def test_worst_trajectories_are_the_lowest_first_episodes():
 @pytest.mark.parametrize("bad", [-1, 2.5, True])
 def test_a_warm_up_that_is_not_a_count_is_refused(bad):
     ppo = default_config("cartpole")
-    with pytest.raises(ValueError, match=f"warmup_iterations = {bad!r}; allowed: an integer >= 0"):
+    with pytest.raises(ValueError, match=f"warmup_iterations = {bad!r}; allowed: an integer >= 0 or None"):
         TrajectoryCVaRConfig(ppo.static, ppo.hyper, warmup_iterations=bad)
 
 
@@ -100,7 +100,7 @@ def test_the_learner_keeps_every_trajectory_while_warming_up_and_the_worst_after
         for name, kw in (
             ("warm", {"fraction": 0.25, "warmup_iterations": 1}),
             ("all", {"fraction": 1.0}),
-            ("select", {"fraction": 0.25}),
+            ("select", {"fraction": 0.25, "warmup_iterations": 0}),
         )
     }
     state = learners["warm"].init(jax.random.PRNGKey(0), task.base_model)

@@ -56,6 +56,8 @@ def coerce(value: Any, current: Any, path: str) -> Any:
         parse, kind = _parse_bool, "bool (true or false)"
     elif isinstance(current, int):
         parse, kind = int, "integer"
+    elif current is None:  # an optional count or value left unset (e.g. EPOpt's warm-up): the number given
+        parse, kind = (lambda t: int(t) if t.lstrip("+-").isdigit() else float(t)), "number"
     elif isinstance(current, tuple):
         parse, kind = (lambda t: tuple(int(v) for v in t.split(",") if v.strip())), "comma-separated integers"
     else:  # floats, and traced hyper-parameters held as arrays

@@ -317,17 +317,19 @@ class TrajectoryCVaRConfig(PPOConfig):
     Attributes:
       fraction: ε of the CVaR, in (0, 1]: the update keeps ``ceil(ε · num_envs)`` trajectories.
       warmup_iterations: PPO iterations at the start of training that update on every trajectory (ε = 1), as
-        published EPOpt warm-starts its policy; 0 selects from the first iteration on.
+        published EPOpt warm-starts its policy; 0 selects from the first iteration on; None (the default) takes
+        the published share of ``static.num_iterations`` (:func:`wr2l_jax.baselines.epopt.warmup_iterations`).
     """
 
     fraction: float = 0.1
-    warmup_iterations: int = 0
+    warmup_iterations: int | None = None
 
     def __post_init__(self):
         super().__post_init__()
         if isinstance(self.fraction, bool) or not (isinstance(self.fraction, int | float) and 0 < self.fraction <= 1):
             raise ValueError(f"fraction = {self.fraction!r}; allowed: a float in (0, 1]")
-        if isinstance(self.warmup_iterations, bool) or not (
-            isinstance(self.warmup_iterations, int) and self.warmup_iterations >= 0
+        if self.warmup_iterations is not None and (
+            isinstance(self.warmup_iterations, bool)
+            or not (isinstance(self.warmup_iterations, int) and self.warmup_iterations >= 0)
         ):
-            raise ValueError(f"warmup_iterations = {self.warmup_iterations!r}; allowed: an integer >= 0")
+            raise ValueError(f"warmup_iterations = {self.warmup_iterations!r}; allowed: an integer >= 0 or None")

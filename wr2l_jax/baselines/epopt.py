@@ -4,10 +4,20 @@ Each iteration restarts every world (so each draws a fresh system from the sourc
 :class:`~wr2l_jax.train.randomization.RandomizedTask`), plays one rollout long enough for every first episode to
 end, and updates PPO on the transitions of the worst ``ceil(ε · B)`` of those first episodes alone (weight 1;
 every other transition weight 0 in the loss means, :mod:`wr2l_jax.ppo.losses`). That is published EPOpt's
-"sample N trajectories, keep the worst ε-fraction, update on them", with PPO in place of TRPO. Like published
-EPOpt, the first ``warmup_iterations`` updates may keep every trajectory (ε = 1): ranking the trajectories of an
-untrained policy selects noise, and the worst 10 % of a policy that balances nothing carry almost no signal. The
-system-level variant (``algo="epopt"``) selects systems instead, each scored by whole episodes.
+"sample N trajectories, keep the worst ε-fraction, update on them", with PPO in place of TRPO. The system-level
+variant (``algo="epopt"``) selects systems instead, each scored by whole episodes.
+
+Warm-up, as published: EPOpt (Rajeswaran, Ghotra, Ravindran, Levine, "EPOpt: Learning Robust Neural Network
+Policies Using Model Ensembles", ICLR 2017, §3.1 and its hopper experiments) updates on every trajectory (ε = 1)
+for the first 100 of its 150 iterations and on the worst ε = 0.1 after: a policy initialised at random fails on
+every model, so ranking its trajectories selects noise (counts as recalled from the paper: no copy of it is in this
+repository to check them against). ``warmup_iterations=None`` (the default) takes that share,
+:data:`PUBLISHED_WARMUP_SHARE` of the run's iterations; an integer sets the count.
+
+Steps it uses: the fixed-shape rollout simulates ``num_envs · num_steps`` steps (``env_steps``), but only each
+world's first episode is a trajectory EPOpt ranks. :class:`TrajectoryCVaRState` counts those (``used_steps``:
+``Σ`` first-episode lengths) and the steps its updates train on (``update_steps``), so a budget can be read in
+the steps the method uses as well as in the steps it simulates.
 """
 
 from __future__ import annotations
@@ -18,12 +28,32 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from wr2l_jax.baselines.config import TrajectoryCVaRConfig
 from wr2l_jax.envs.base import Task
 from wr2l_jax.ppo.rollout import Transition
 from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO, make_ppo
+
+PUBLISHED_WARMUP_SHARE = 100 / 150  # EPOpt's ε = 1 iterations of its hopper runs' total (module doc)
+
+
+@struct.dataclass
+class TrajectoryCVaRState(PPOState):
+    """PPO's state plus ``used_steps`` (``[]`` int32: env steps of the first episodes ranked so far) and
+    ``update_steps`` (``[]`` int32: env steps of the trajectories the updates trained on)."""
+
+    used_steps: jax.Array
+    update_steps: jax.Array
+
+
+def warmup_iterations(config: TrajectoryCVaRConfig) -> int:
+    """The iterations that update on every trajectory: ``config.warmup_iterations``, or where it is None the
+    published share of ``config.static.num_iterations`` (rounded)."""
+    if config.warmup_iterations is not None:
+        return config.warmup_iterations
+    return round(PUBLISHED_WARMUP_SHARE * config.static.num_iterations)
 
 
 def num_selected(fraction: float, candidates: int) -> int:
@@ -56,11 +86,23 @@ def update_weights(batch: Transition, fraction: float, warming_up: jax.Array) ->
     return jnp.where(warming_up, first_episodes(batch), worst_trajectory_weights(batch, fraction))
 
 
+def step_counts(batch: Transition, weights: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``([], [])`` int32: the env steps of ``batch``'s first episodes (the trajectories ranked) and of those
+    ``weights`` ``[T, B]`` keeps (the trajectories trained on)."""
+    return jnp.sum(first_episodes(batch)).astype(jnp.int32), jnp.sum(weights > 0).astype(jnp.int32)
+
+
 @dataclasses.dataclass(frozen=True)
 class TrajectoryCVaR(PPO):
     """PPO whose every rollout starts fresh episodes and whose update sees only the worst trajectories."""
 
     config: TrajectoryCVaRConfig
+
+    def init(self, key: jax.Array, model: Any, hyper=None) -> TrajectoryCVaRState:
+        state = super().init(key, model, hyper)
+        zero = jnp.zeros((), jnp.int32)
+        fields = {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}
+        return TrajectoryCVaRState(**fields, used_steps=zero, update_steps=zero)
 
     def collect(self, state: PPOState, model: Any, key: jax.Array) -> tuple[PPOState, Transition, dict]:
         """Every world restarts (a new system each) before the rollout, so each contributes one whole episode."""
@@ -78,10 +120,14 @@ def make_trajectory_cvar(config: TrajectoryCVaRConfig, task: Task, model_axes: A
         )
     ppo = make_ppo(config, task, model_axes)
     weighted = ppo.update
+    warmup = warmup_iterations(config)
 
-    def update(state: PPOState, batch: Transition, key: jax.Array):
-        warming_up = state.iteration < config.warmup_iterations
-        return weighted(state, batch, key, update_weights(batch, config.fraction, warming_up))
+    def update(state: TrajectoryCVaRState, batch: Transition, key: jax.Array):
+        weights = update_weights(batch, config.fraction, state.iteration < warmup)
+        used, trained = step_counts(batch, weights)
+        state, metrics = weighted(state, batch, key, weights)
+        state = state.replace(used_steps=state.used_steps + used, update_steps=state.update_steps + trained)
+        return state, {**metrics, "used_steps": used, "update_steps": trained}
 
     fields = {f.name: getattr(ppo, f.name) for f in dataclasses.fields(ppo)}
     return TrajectoryCVaR(**{**fields, "config": config, "update": update})
