@@ -99,7 +99,7 @@ TASKS: dict[str, TaskEntry] = {
             cpu_pipeline_id="InvertedPendulum-v5",
             paper_params="1d",
             paper_epsilon=0.4,
-            force_bodies=("pole",),
+            force_bodies=("pole",),  # RARL: a 2-D force on the pole
         ),
         TaskEntry(
             "hopper",
@@ -108,7 +108,7 @@ TASKS: dict[str, TaskEntry] = {
             cpu_pipeline_id="Hopper-v5",
             paper_phi0=_TORSO_1750,
             paper_epsilon=0.003,
-            force_bodies=("torso", "foot"),
+            force_bodies=("foot",),  # RARL (Pinto et al. 2017, §5): a 2-D force on the foot
         ),
         TaskEntry(
             "walker2d",
@@ -117,7 +117,7 @@ TASKS: dict[str, TaskEntry] = {
             cpu_pipeline_id="Walker2d-v5",
             paper_phi0=_TORSO_1750,
             paper_epsilon=0.1,
-            force_bodies=("torso", "foot", "foot_left"),
+            force_bodies=("foot", "foot_left"),  # RARL: 2-D forces on both feet
         ),
         TaskEntry(
             "halfcheetah",
@@ -125,7 +125,7 @@ TASKS: dict[str, TaskEntry] = {
             "HalfCheetah-v5",
             cpu_pipeline_id="HalfCheetah-v5",
             paper_epsilon=0.005,
-            force_bodies=("torso", "bfoot", "ffoot"),
+            force_bodies=("torso", "bfoot", "ffoot"),  # RARL: torso and both feet
         ),
     )
 }

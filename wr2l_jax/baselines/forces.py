@@ -7,8 +7,13 @@ and z; as in RARL's environments), held for the step's ``frame_skip`` simulator 
 take one horizontal force, so there the adversary's push on the cart adds to the motor's. Reset, observations,
 rewards (the protagonist's action pays the control cost) and terminations are the task's own.
 
-Per task, the bodies of RARL (Pinto et al. 2017) and its environments' bound of 5 N (``adv_max_force``):
-the ``force_bodies`` of the task's :mod:`wr2l_jax.tasks` entry.
+Per task, the bodies of RARL (Pinto, Davidson, Sukthankar, Gupta, "Robust Adversarial Reinforcement Learning",
+ICML 2017, §5 "adversary's action space"), each pushed in the (x, z) plane with its environments' bound of 5 N
+(``adv_max_force``): the ``force_bodies`` of the task's :mod:`wr2l_jax.tasks` entry. The paper's environments are
+in its authors' gym fork (``lerrel/gym-adv``, ``gym/envs/adversarial/mujoco``), whose default
+``HopperAdv``/``Walker2dAdv``/``HalfCheetahAdv`` push the torso alone; the variants with the paper's bodies are
+``HopperHeelAdv`` (the foot), ``Walker2dHeelAdv`` (both feet) and ``HalfCheetahTorsoAdv`` (torso and both feet);
+``InvertedPendulumAdv`` pushes the pole. The cart-pole is not a RARL task: its push is on the cart.
 """
 
 from __future__ import annotations
