@@ -86,6 +86,11 @@ for _entry in (
         (_RANDOMIZE, Flag("epopt_fraction", "randomization.fraction", float, _FRACTION_HELP), _CANDIDATES),
     ),
     AlgorithmEntry(
+        "dr-ball",
+        f"{_BUILT_IN}:DR_OVER_BALL",
+        "domain randomisation over WR2L's ball: every episode under its own phi, uniform in the ball",
+    ),
+    AlgorithmEntry(
         "epopt-traj",
         f"{_BUILT_IN}:EPOPT_TRAJECTORY",
         "EPOpt's trajectory-level CVaR: whole episodes under random systems, PPO on the worst fraction",

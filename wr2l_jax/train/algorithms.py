@@ -45,7 +45,7 @@ from wr2l_jax.baselines import (
     ppo_shapes,
     presets,
 )
-from wr2l_jax.train.randomization import Systems, worst_fraction
+from wr2l_jax.train.randomization import Systems, ball_axes, worst_fraction
 
 if TYPE_CHECKING:
     from wr2l_jax.train.trainer import Trainer, TrainerState
@@ -141,6 +141,12 @@ def _domain_randomization(trainer: Trainer, state: TrainerState, key: jax.Array)
     )
 
 
+def _ball_randomization(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
+    base = trainer.ppo.task.base_model
+    systems = base.replace(axes=ball_axes(state.ball.hessian, state.epsilon))
+    return Worlds(model=systems, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference())
+
+
 def _epopt(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
     r = trainer.config.randomization
     k_draw, k_score = jax.random.split(key)
@@ -168,6 +174,9 @@ def _randomized(config) -> str:
 WR2L = Algorithm(_wr2l, uses_ball=True, detail=lambda c: f"ε={c.wr2l.epsilon:g}")
 PPO_AT_PHI0 = Algorithm(_nominal)
 DOMAIN_RANDOMIZATION = Algorithm(_domain_randomization, per_episode_systems=True, detail=_randomized)
+DR_OVER_BALL = Algorithm(
+    _ball_randomization, per_episode_systems=True, uses_ball=True, detail=lambda c: f"ε={c.wr2l.epsilon:g}"
+)
 EPOPT = Algorithm(
     _epopt, per_episode_systems=True, detail=lambda c: f"{_randomized(c)} worst {c.randomization.fraction:g}"
 )

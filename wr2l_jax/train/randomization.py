@@ -14,6 +14,12 @@ ends, so no episode (and no GAE bootstrap) spans two systems: :class:`Randomized
   the worlds' next episodes draw from the worst ``fraction`` of them (its CVaR objective). Published EPOpt keeps
   the worst fraction of *trajectories* for the update; here the selection is of *systems*, each scored by whole
   episodes with common random numbers, and PPO trains on fresh episodes of the selected systems.
+- Domain randomisation over the ball (``algo="dr-ball"``): every episode under its own draw, uniform in WR²L's own
+  ball ``½ xᵀH0x ≤ ε`` (the quadratic model, the run's H0 and ε) and the physical box. It trains on the very
+  set WR²L's adversary searches, spread over it instead of at its worst point: the control that tells "worst
+  case" apart from "spread" (DR ±50 % differs from WR²L in both the set and the use of it). Until the first outer
+  iteration hands the ball over, episodes run at φ0, the ball's centre. The measured-W constraint of Phase I
+  (``WR2LConfig.constraint="measured"``) is not applied to the draws: the set is the model's ball.
 """
 
 from __future__ import annotations
@@ -47,6 +53,28 @@ def sample_systems(
     return coords.clip(xs)
 
 
+def ball_axes(hessian: jax.Array, epsilon: jax.Array) -> jax.Array:
+    """``[d, d]`` the ball's semi-axes as columns: ``{½ xᵀ H0 x ≤ ε} = {A u : ‖u‖ ≤ 1}`` with
+    ``A = √(2ε) V Λ^{-1/2}`` (``H0 = V Λ Vᵀ``, positive definite)."""
+    eigenvalues, vectors = jnp.linalg.eigh(hessian)
+    return vectors * jnp.sqrt(2.0 * epsilon / eigenvalues)[None, :]
+
+
+def sample_in_ball(key: jax.Array, num: int, axes: jax.Array, low: jax.Array, high: jax.Array) -> jax.Array:
+    """``[num, d]`` points uniform in the ellipsoid ``{A u : ‖u‖ ≤ 1}`` (``axes`` A ``[d, d]``), each drawn back
+    towards the centre onto the box ``[low, high]`` where it lies outside: the segment to the centre stays in
+    both convex sets, so the point lies in the ellipsoid and the box."""
+    k_direction, k_radius = jax.random.split(key)
+    d = axes.shape[0]
+    direction = jax.random.normal(k_direction, (num, d))
+    direction = direction / jnp.linalg.norm(direction, axis=1, keepdims=True)
+    radius = jax.random.uniform(k_radius, (num, 1)) ** (1.0 / d)  # uniform in volume, not in radius
+    x = (radius * direction) @ axes.T
+    # The largest fraction of x inside the box, per coordinate (1 where x is inside or 0).
+    inside = jnp.where(x > high, high / x, jnp.where(x < low, low / x, 1.0))
+    return x * jnp.min(inside, axis=1, keepdims=True)
+
+
 def worst_fraction(scores: jax.Array, fraction: float) -> jax.Array:
     """``[k]`` indices of the ``k = num_selected(fraction, n)`` lowest of ``scores`` ``[n]``, worst first."""
     _, worst = jax.lax.top_k(-scores, num_selected(fraction, scores.shape[0]))
@@ -61,10 +89,13 @@ class Systems:
       base: the model φ is written into.
       pool: ``[k, d]`` normalised systems an episode draws one of uniformly (EPOpt's selection); with ``k = 0``
         (a static shape) an episode draws from the task's source distribution instead (DR).
+      axes: ``[d, d]`` with an empty pool, the semi-axes of the ball an episode draws from uniformly instead of
+        the source distribution (:func:`ball_axes`; DR over the ball); None: no ball.
     """
 
     base: Any
     pool: jax.Array
+    axes: jax.Array | None = None
 
 
 @struct.dataclass
@@ -78,9 +109,10 @@ class SystemPhysics:
 class RandomizedTask(Task):
     """``task`` with a system drawn at every reset and kept by the world until its episode ends.
 
-    ``reset(Systems, key)`` draws ``x`` (from the pool, or the source distribution when the pool is empty) and
-    resets under ``apply(base, x)``; ``step`` runs under the system the state carries. Observations, rewards and
-    terminations are the wrapped task's.
+    ``reset(Systems, key)`` draws ``x`` (from the pool; with an empty pool from the ball of ``Systems.axes``, or
+    the source distribution where it has none) and resets under ``apply(base, x)``; ``step`` runs under the system
+    the state carries. Observations, rewards and terminations are the wrapped task's. With ``over_ball`` the
+    initial model (``base_model``) is the ball of zero size: φ0 until a ball is handed over.
     """
 
     def __init__(
@@ -90,9 +122,10 @@ class RandomizedTask(Task):
         coords: Coords,
         half_width: float,
         distribution: str = "uniform",
+        over_ball: bool = False,
     ):
         self.task, self.parameterization, self.coords = task, parameterization, coords
-        self.half_width, self.distribution = half_width, distribution
+        self.half_width, self.distribution, self.over_ball = half_width, distribution, over_ball
         for name in (
             "name",
             "obs_size",
@@ -108,7 +141,9 @@ class RandomizedTask(Task):
 
     @property
     def base_model(self) -> Systems:
-        return Systems(base=self.task.base_model, pool=jnp.zeros((0, self.parameterization.size)))
+        d = self.parameterization.size
+        axes = jnp.zeros((d, d)) if self.over_ball else None
+        return Systems(base=self.task.base_model, pool=jnp.zeros((0, d)), axes=axes)
 
     def draw_many(self, key: jax.Array, num: int) -> jax.Array:
         """``[num, d]`` systems from the source distribution."""
@@ -116,6 +151,8 @@ class RandomizedTask(Task):
 
     def draw(self, systems: Systems, key: jax.Array) -> jax.Array:
         """``[d]`` the system of an episode that starts now."""
+        if systems.pool.shape[0] == 0 and systems.axes is not None:
+            return sample_in_ball(key, 1, systems.axes, self.coords.x_low, self.coords.x_high)[0]
         if systems.pool.shape[0] == 0:
             return self.draw_many(key, 1)[0]
         return systems.pool[jax.random.randint(key, (), 0, systems.pool.shape[0])]

@@ -379,7 +379,7 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None, algorithm: Algorit
     ppo_task = task
     if algorithm.per_episode_systems:
         r = config.randomization
-        ppo_task = RandomizedTask(task, parameterization, coords, r.half_width, r.distribution)
+        ppo_task = RandomizedTask(task, parameterization, coords, r.half_width, r.distribution, algorithm.uses_ball)
     learner = (
         make_ppo(config.ppo, ppo_task) if algorithm.learner is None else algorithm.learner(config.learner, ppo_task)
     )
