@@ -5,6 +5,7 @@ import dataclasses
 import json
 import math
 import os
+import sys
 
 import pytest
 
@@ -83,3 +84,19 @@ def test_summary_and_metrics_count_every_simulated_step_as_a_hand_count_does(tmp
         rows = [json.loads(line) for line in f]
     per_outer = 6 * PPO_ITERATION + PHASE_ONE + EVALUATION
     assert [r["simulated_env_steps"] for r in rows] == [BUCKET + i * per_outer for i in range(1, OUTER + 1)]
+
+
+def test_a_figure_run_set_to_the_total_budget_has_its_iterations_charged(monkeypatch, tmp_path):
+    """``--set budget=total`` in the figure scripts charges the steps, as charge_budget does, before training."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments"))
+    import common
+
+    trained = []
+    monkeypatch.setattr(common, "train_runs", lambda configs, paths, resume: trained.extend(configs))
+    overrides = (("budget", "total"), ("ppo_iterations", "10"))
+    s = common.Setup(
+        "smoke", (0,), str(tmp_path / "runs"), str(tmp_path), common.EVAL_SIZES["smoke"], overrides=overrides
+    )
+    common.ensure_runs(s, "cartpole", "wr2l", (0,))
+    (config,) = trained
+    assert (config.budget, config.ppo_iterations) == ("total", 10 - math.ceil(PHASE_ONE / PPO_ITERATION))
