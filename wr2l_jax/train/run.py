@@ -284,7 +284,7 @@ def _report_balls(trainer: Trainer, states: list, runs: list[RunDir], progress: 
         return
     names = trainer.parameterization.names
     units = [trainer.task.param_spec.entry(n).unit for n in names]
-    held = trainer.config.wr2l.constraint == "measured"
+    held = trainer.config.algo == "wr2l" and trainer.config.wr2l.constraint == "measured"  # DR over it has no Phase I
     for run, state in zip(runs, states, strict=True):
         eps = float(state.epsilon)
         reach = ball_reach(jax.device_get(state.ball), trainer.coords, eps)
