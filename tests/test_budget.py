@@ -6,10 +6,11 @@ import json
 import math
 import os
 import sys
+import types
 
 import pytest
 
-from wr2l_jax.train.budget import charge_budget
+from wr2l_jax.train.budget import charge_budget, simulated_steps
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_run
 
@@ -100,3 +101,17 @@ def test_a_figure_run_set_to_the_total_budget_has_its_iterations_charged(monkeyp
     common.ensure_runs(s, "cartpole", "wr2l", (0,))
     (config,) = trained
     assert (config.budget, config.ppo_iterations) == ("total", 10 - math.ceil(PHASE_ONE / PPO_ITERATION))
+
+
+def test_a_registered_algorithms_own_steps_are_counted_as_choosing():
+    wr2l = preset("cartpole", "smoke").wr2l
+    trainer = types.SimpleNamespace(config=types.SimpleNamespace(algo="plus10", wr2l=wr2l), eval_env_steps=EVALUATION)
+    steps = simulated_steps(trainer, learning=1_000, outer=2, charged=300)
+    assert steps == {
+        "learning": 1_000,
+        "choosing": 300,
+        "evaluation": 2 * EVALUATION,
+        "bucket": BUCKET,
+        "total": 1_000 + 300 + 2 * EVALUATION + BUCKET,
+    }
+    assert "choosing" not in simulated_steps(trainer, learning=1_000, outer=2, charged=0)

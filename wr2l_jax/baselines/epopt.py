@@ -32,6 +32,7 @@ from flax import struct
 
 from wr2l_jax.baselines.config import TrajectoryCVaRConfig
 from wr2l_jax.envs.base import Task
+from wr2l_jax.ppo.config import PPOHyper
 from wr2l_jax.ppo.rollout import Transition
 from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO, make_ppo
@@ -98,7 +99,7 @@ class TrajectoryCVaR(PPO):
 
     config: TrajectoryCVaRConfig
 
-    def init(self, key: jax.Array, model: Any, hyper=None) -> TrajectoryCVaRState:
+    def init(self, key: jax.Array, model: Any, hyper: PPOHyper | None = None) -> TrajectoryCVaRState:
         state = super().init(key, model, hyper)
         zero = jnp.zeros((), jnp.int32)
         fields = {f.name: getattr(state, f.name) for f in dataclasses.fields(state)}

@@ -17,6 +17,7 @@ PURPOSES = {
     "learning": "learning",
     "phase_one": "Phase I",
     "scoring": "scoring",
+    "choosing": "choosing systems",
     "evaluation": "evaluation",
     "bucket": "bucket",
 }

@@ -9,8 +9,11 @@ Every outer iteration simulates env steps for up to four purposes:
 - ``scoring``: EPOpt's episodes that score the candidate systems (``adversary_env_steps``).
 - ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps``).
 
-plus ``bucket``, the (s, a) pairs collected once at φ0. Not counted: the simulation behind H0's estimate and the
-measured-W probes of Phase I's line search (successors of the bucket pairs, one step each).
+plus ``bucket``, the (s, a) pairs collected once at φ0. An algorithm registered beside these
+(:func:`wr2l_jax.train.algorithms.register`) that reports ``adversary_env_steps`` has them counted as
+``choosing`` (and not charged by a budget mode, which cannot know them before the run). Not counted: the
+simulation behind H0's estimate and the measured-W probes of Phase I's line search (successors of the bucket
+pairs, one step each).
 
 Budget modes (``TrainConfig.budget``): under ``learning`` every algorithm gets the same Phase II steps and the
 rest is extra; under ``total`` the steps an algorithm spends choosing its systems (Phase I, EPOpt's scoring, at
@@ -76,9 +79,8 @@ def simulated_steps(
     the steps EPOpt's trajectory variant ranked (None for the others)."""
     config = trainer.config
     steps = {"learning": int(learning)}
-    entry = CHARGED.get(config.algo)
-    if entry is not None:
-        steps[entry[0]] = int(charged)
+    if config.algo in CHARGED or charged:
+        steps[CHARGED.get(config.algo, ("choosing",))[0]] = int(charged)
     steps["evaluation"] = int(outer) * trainer.eval_env_steps
     steps["bucket"] = config.wr2l.bucket_envs * config.wr2l.bucket_steps
     total = sum(steps.values())
