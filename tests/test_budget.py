@@ -10,16 +10,18 @@ import types
 
 import pytest
 
-from wr2l_jax.train.budget import charge_budget, simulated_steps
+from wr2l_jax.train.budget import charge_budget, charged_steps_per_outer, simulated_steps
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_run
+from wr2l_jax.train.trainer import make_train
 
-# The cart-pole smoke preset, by hand: 8 worlds x 32 steps per PPO iteration; Phase I 1 iteration of 2 batched
-# J evaluations over max(4 gradient samples, 2 step sizes) + 1 points, each 2 episodes of 50 steps; the return at
-# phi0 2 episodes of 50 steps per outer iteration; a bucket of 4 worlds x 4 steps; 4 outer iterations.
+# The cart-pole smoke preset, by hand: 8 worlds x 32 steps per PPO iteration; Phase I's batched J evaluations
+# each of max(4 gradient samples, 2 step sizes) + 1 = 5 points of 2 episodes of 50 steps: one survey pass (the
+# return at phi0 and the 2d + 1 = 3 probes fill 4 of its 5 lanes), then 1 iteration of 2 passes; of those steps
+# the phi0 lane's 2 x 50 are the evaluation; a bucket of 4 worlds x 4 steps; 4 outer iterations.
 PPO_ITERATION = 8 * 32
-PHASE_ONE = 1 * 2 * (4 + 1) * 2 * 50
 EVALUATION = 2 * 50
+PHASE_ONE = (1 + 2 * 1) * 5 * 2 * 50 - EVALUATION
 BUCKET = 4 * 4
 OUTER = 4
 SCORING = 64 * 2 * 50  # EPOpt: 64 candidate systems, each scored by 2 episodes of 50 steps
@@ -29,7 +31,7 @@ def test_total_budget_takes_the_charged_steps_off_the_learner_in_whole_iteration
     config = preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10)
     charged = charge_budget(config, "total")
     assert charged.budget == "total"
-    assert charged.ppo_iterations == 10 - math.ceil(PHASE_ONE / PPO_ITERATION) == 6
+    assert charged.ppo_iterations == 10 - math.ceil(PHASE_ONE / PPO_ITERATION) == 4
     learning = charged.ppo_iterations * PPO_ITERATION
     assert learning + PHASE_ONE <= 10 * PPO_ITERATION < learning + PPO_ITERATION + PHASE_ONE
     # Everything but the budget and the iteration count is as it was.
@@ -53,7 +55,7 @@ def test_a_baseline_learner_keeps_its_iteration_count_in_step_with_the_budget():
 
 def test_a_budget_phase_one_would_exhaust_is_refused_with_what_is_allowed():
     with pytest.raises(ValueError, match="allowed: a larger ppo_iterations"):
-        charge_budget(preset("cartpole", "smoke", algo="wr2l"), "total")  # 2 x 256 steps < Phase I's 1,000
+        charge_budget(preset("cartpole", "smoke", algo="wr2l"), "total")  # 2 x 256 steps < Phase I's 1,400
     with pytest.raises(ValueError, match="already charged"):
         charge_budget(charge_budget(preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10), "total"), "total")
     with pytest.raises(ValueError, match="budget = 'all'; allowed: learning, total"):
@@ -64,7 +66,7 @@ def test_summary_and_metrics_count_every_simulated_step_as_a_hand_count_does(tmp
     config = charge_budget(preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10), "total")
     out = str(tmp_path / "run")
     summary = train_run(config, out, progress=False)
-    learning = OUTER * 6 * PPO_ITERATION
+    learning = OUTER * 4 * PPO_ITERATION
     expected = {
         "learning": learning,
         "phase_one": OUTER * PHASE_ONE,
@@ -76,14 +78,14 @@ def test_summary_and_metrics_count_every_simulated_step_as_a_hand_count_does(tmp
     assert summary["env_steps"] == learning
     assert summary["budget"] == {
         "mode": "total",
-        "learning_per_outer": 6 * PPO_ITERATION,
+        "learning_per_outer": 4 * PPO_ITERATION,
         "charged_per_outer": PHASE_ONE,
     }
     with open(os.path.join(out, "summary.json")) as f:
         assert json.load(f)["simulated_steps"] == expected
     with open(os.path.join(out, "metrics.jsonl")) as f:
         rows = [json.loads(line) for line in f]
-    per_outer = 6 * PPO_ITERATION + PHASE_ONE + EVALUATION
+    per_outer = 4 * PPO_ITERATION + PHASE_ONE + EVALUATION
     assert [r["simulated_env_steps"] for r in rows] == [BUCKET + i * per_outer for i in range(1, OUTER + 1)]
 
 
@@ -106,7 +108,7 @@ def test_a_figure_run_set_to_the_total_budget_has_its_iterations_charged(monkeyp
 def test_a_registered_algorithms_own_steps_are_counted_as_choosing():
     wr2l = preset("cartpole", "smoke").wr2l
     trainer = types.SimpleNamespace(config=types.SimpleNamespace(algo="plus10", wr2l=wr2l), eval_env_steps=EVALUATION)
-    steps = simulated_steps(trainer, learning=1_000, outer=2, charged=300)
+    steps = simulated_steps(trainer, learning=1_000, outer=2, adversary=300)
     assert steps == {
         "learning": 1_000,
         "choosing": 300,
@@ -114,4 +116,12 @@ def test_a_registered_algorithms_own_steps_are_counted_as_choosing():
         "bucket": BUCKET,
         "total": 1_000 + 300 + 2 * EVALUATION + BUCKET,
     }
-    assert "choosing" not in simulated_steps(trainer, learning=1_000, outer=2, charged=0)
+    assert "choosing" not in simulated_steps(trainer, learning=1_000, outer=2, adversary=0)
+
+
+def test_phase_ones_charge_grows_with_the_candidate_starts_by_whole_survey_passes():
+    config = preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10)
+    starts = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, starts=4))
+    # The survey now holds phi0, 3 probes, x and 4 candidates: 9 lanes, 2 passes of 5.
+    assert charged_steps_per_outer(make_train(starts)) == (2 + 2 * 1) * 5 * 2 * 50 - EVALUATION
+    assert charged_steps_per_outer(make_train(config)) == PHASE_ONE

@@ -4,10 +4,12 @@ Every outer iteration simulates env steps for up to four purposes:
 
 - ``learning``: Phase II, the learner's rollouts (``state.ppo.env_steps``; RARL's counts both agents', EPOpt's
   trajectory variant every step of its whole-episode rollouts, of which it ranks only the first episodes:
-  ``learning_used``).
-- ``phase_one``: WR²L's adversary, its batched return evaluations (``adversary_env_steps``).
+  ``learning_used``, a part of ``learning``).
+- ``phase_one``: WR²L's adversary, its batched return evaluations (``adversary_env_steps``: the survey pass with
+  the probe set, then two passes per iteration), less the lane that plays the return at φ0.
 - ``scoring``: EPOpt's episodes that score the candidate systems (``adversary_env_steps``).
-- ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps``).
+- ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps``; WR²L plays it as
+  a lane of Phase I's first batch, the others in a rollout of its own).
 
 plus ``bucket``, the (s, a) pairs collected once at φ0. An algorithm registered beside these
 (:func:`wr2l_jax.train.algorithms.register`) that reports ``adversary_env_steps`` has them counted as
@@ -17,9 +19,9 @@ pairs, one step each).
 
 Budget modes (``TrainConfig.budget``): under ``learning`` every algorithm gets the same Phase II steps and the
 rest is extra; under ``total`` the steps an algorithm spends choosing its systems (Phase I, EPOpt's scoring, at
-their most per outer iteration) are charged to the same total: :func:`charge_budget` takes as many learner
-iterations off each outer iteration as those steps fill (whole iterations, rounded up), so
-``learning + charged <= the learning budget``.
+their most per outer iteration; the return at φ0 is every algorithm's and is not charged) are charged to the
+same total: :func:`charge_budget` takes as many learner iterations off each outer iteration as those steps fill
+(whole iterations, rounded up), so ``learning + charged <= the learning budget``.
 """
 
 from __future__ import annotations
@@ -29,13 +31,28 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from wr2l_jax.adversary import evaluation_width, survey_passes
 from wr2l_jax.train.config import TrainConfig, learner_steps_per_iteration
 from wr2l_jax.train.trainer import Trainer, make_train
+
+# Algorithms whose Phase I batches hold the return at φ0 as one lane (no rollout of its own): its steps are in
+# adversary_env_steps and count as evaluation.
+NOMINAL_IN_PHASE_ONE = frozenset({"wr2l"})
+
+
+def _phase_one_most(t: Trainer) -> int:
+    """WR²L's Phase I at its most: the survey's passes (the return at φ0 and the 2d + 1 probes, as
+    ``algorithms._wr2l`` lays them out, with ``starts``), then two passes per iteration, less the φ0 lane."""
+    cfg = t.config.wr2l
+    width = evaluation_width(cfg.grad_samples, cfg.step_sizes)
+    survey = survey_passes(2 * t.parameterization.size + 2, cfg.starts, width)
+    return (survey + 2 * cfg.adversary_iterations) * t.adversary_steps_per_evaluation - t.eval_env_steps
+
 
 # The algorithms that simulate to choose their systems: the purpose those steps count under, and how many one
 # outer iteration simulates at most (static: a budget mode charges them before the run).
 CHARGED: dict[str, tuple[str, Callable[[Trainer], int]]] = {
-    "wr2l": ("phase_one", lambda t: t.config.wr2l.adversary_iterations * t.adversary_steps_per_iteration),
+    "wr2l": ("phase_one", _phase_one_most),
     "epopt": ("scoring", lambda t: t.config.randomization.candidates * t.eval_env_steps),
 }
 
@@ -45,6 +62,13 @@ def charged_steps_per_outer(trainer: Trainer) -> int:
     that simulate nothing to choose them)."""
     entry = CHARGED.get(trainer.config.algo)
     return 0 if entry is None else entry[1](trainer)
+
+
+def outer_steps(trainer: Trainer, adversary_env_steps: int) -> int:
+    """Env steps one outer iteration simulates beside the learner's: ``adversary_env_steps`` (its metric) and the
+    return at φ0 where that is a rollout of its own."""
+    own = 0 if trainer.config.algo in NOMINAL_IN_PHASE_ONE else trainer.eval_env_steps
+    return int(adversary_env_steps) + own
 
 
 def charge_budget(config: TrainConfig, mode: str) -> TrainConfig:
@@ -72,16 +96,18 @@ def charge_budget(config: TrainConfig, mode: str) -> TrainConfig:
 
 
 def simulated_steps(
-    trainer: Trainer, learning: int, outer: int, charged: int, used: int | None = None
+    trainer: Trainer, learning: int, outer: int, adversary: int, used: int | None = None
 ) -> dict[str, int]:
     """``{purpose: env steps}`` of a run (module doc) after ``outer`` outer iterations, with their ``total``:
-    ``learning`` the learner's steps, ``charged`` the sum of ``adversary_env_steps`` over those iterations, ``used``
-    the steps EPOpt's trajectory variant ranked (None for the others)."""
+    ``learning`` the learner's steps, ``adversary`` the sum of ``adversary_env_steps`` over those iterations,
+    ``used`` the steps EPOpt's trajectory variant ranked (None for the others)."""
     config = trainer.config
+    evaluation = int(outer) * trainer.eval_env_steps
+    choosing = int(adversary) - (evaluation if config.algo in NOMINAL_IN_PHASE_ONE else 0)
     steps = {"learning": int(learning)}
-    if config.algo in CHARGED or charged:
-        steps[CHARGED.get(config.algo, ("choosing",))[0]] = int(charged)
-    steps["evaluation"] = int(outer) * trainer.eval_env_steps
+    if config.algo in CHARGED or choosing:
+        steps[CHARGED.get(config.algo, ("choosing",))[0]] = choosing
+    steps["evaluation"] = evaluation
     steps["bucket"] = config.wr2l.bucket_envs * config.wr2l.bucket_steps
     total = sum(steps.values())
     if used is not None:
@@ -92,9 +118,9 @@ def simulated_steps(
 def final_steps(trainer: Trainer, state: Any, rows: Sequence[Mapping[str, Any]]) -> dict[str, int]:
     """:func:`simulated_steps` of a run's final TrainerState ``state`` and its metric rows (one per outer
     iteration done)."""
-    charged = sum(r.get("adversary_env_steps", 0) for r in rows)
+    adversary = sum(r.get("adversary_env_steps", 0) for r in rows)
     used = getattr(state.ppo, "used_steps", None)  # only EPOpt's trajectory variant counts them
-    return simulated_steps(trainer, state.ppo.env_steps, state.outer, charged, None if used is None else int(used))
+    return simulated_steps(trainer, state.ppo.env_steps, state.outer, adversary, None if used is None else int(used))
 
 
 def budget_summary(trainer: Trainer) -> dict[str, Any]:

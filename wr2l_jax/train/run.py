@@ -41,7 +41,7 @@ from wr2l_jax import algorithm_table
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
 from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
-from wr2l_jax.train.budget import budget_summary, final_steps, simulated_steps
+from wr2l_jax.train.budget import budget_summary, final_steps, outer_steps, simulated_steps
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.plots import plot_run
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
@@ -445,16 +445,14 @@ def _train(runs: list[RunDir], configs: list[TrainConfig], resume: bool, progres
             state = new_state
             with deferred_interrupt():  # a chunk's metrics, checkpoint and logs are written whole
                 for i, (run, s, chunk_rows) in enumerate(zip(runs, _unstack(state, n), per_run, strict=True)):
-                    charged = sum(r.get("adversary_env_steps", 0) for r in rows[i])
+                    adversary = sum(r.get("adversary_env_steps", 0) for r in rows[i])
                     for r in chunk_rows:
-                        charged += r.get("adversary_env_steps", 0)
+                        adversary += r.get("adversary_env_steps", 0)
                         # Every step simulated so far, by the summary's count: curves can be drawn against it.
-                        so_far = simulated_steps(trainer, r["env_steps"], r["outer"], charged)
+                        so_far = simulated_steps(trainer, r["env_steps"], r["outer"], adversary)
                         r["simulated_env_steps"] = so_far["total"]
                         r["wall_s"] = elapsed / len(chunk_rows)
-                        simulated = (
-                            config.env_steps_per_outer + r.get("adversary_env_steps", 0) + trainer.eval_env_steps
-                        )
+                        simulated = config.env_steps_per_outer + outer_steps(trainer, r.get("adversary_env_steps", 0))
                         r["env_steps_per_s"] = n * config.env_steps_per_outer / r["wall_s"]
                         r["simulated_steps_per_s"] = n * simulated / r["wall_s"]
                     run.append_metrics(chunk_rows)
