@@ -32,7 +32,7 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from wr2l_jax.adversary import evaluation_width, survey_passes
-from wr2l_jax.train.config import TrainConfig, learner_steps_per_iteration
+from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.trainer import Trainer, make_train
 
 # Algorithms whose Phase I batches hold the return at φ0 as one lane (no rollout of its own): its steps are in
@@ -80,7 +80,7 @@ def charge_budget(config: TrainConfig, mode: str) -> TrainConfig:
     if mode == "learning":
         return config
     charged = charged_steps_per_outer(make_train(config))
-    per_iteration = learner_steps_per_iteration(config.ppo if config.learner is None else config.learner)
+    per_iteration = (config.ppo if config.learner is None else config.learner).steps_per_iteration
     kept = config.ppo_iterations - math.ceil(charged / per_iteration)
     if kept < 1:
         raise ValueError(
