@@ -11,9 +11,12 @@ next still runs) and writes into ``campaign/<stage>/``: its results, ``log.txt``
 is not done is run again by the next call. Stages compile into ``.xla_cache/`` of the repository (unless
 ``WR2L_COMPILE_CACHE`` is set), which a warm device machine keeps between calls: a stage cut during its compiles
 skips them when the next call on the same machine runs it again. ``--archive`` packs the small results of the
-stages run (JSON, Markdown, PNG, logs; no checkpoints or TensorBoard files) into ONE ``.tar.gz``, the form the
-device machine returns best; unpack it at the repository root (``tar xzf campaign.tar.gz``) and commit
-``campaign/`` to carry the results (and which stages are done) into the next session.
+stages run (JSON, Markdown, PNG, logs; no TensorBoard files) and every run's latest checkpoint into ONE
+``.tar.gz``, the form the device machine returns best; unpack it at the repository root (``tar xzf
+campaign.tar.gz``) and commit ``campaign/`` to carry the results (and which stages are done) into the next
+session. The checkpoints stay out of git (``.gitignore``): a stage cut short on one machine continues on a fresh
+one when the next device call carries its ``campaign/<stage>`` folder (the device's ``carry``) and runs it with
+``--resume``.
 
 The stages and their budgets are in :data:`STAGES`; ``docs/benchmarks.md`` records what each one measured and the
 device discipline: ask the device's ``status`` first, one call per stage group, never retry in a loop.
@@ -36,7 +39,8 @@ ROOT = os.path.join(REPO, "campaign")
 COMPILE_CACHE_ENV = "WR2L_COMPILE_CACHE"  # wr2l_jax.compile_cache.ENV, without importing jax here
 COMPILE_CACHE_DIR = os.path.join(REPO, ".xla_cache")
 KEEP_SUFFIXES = (".json", ".jsonl", ".md", ".png", ".csv", ".txt", ".npz")
-SKIP_DIRS = ("checkpoints", "tb")
+SKIP_DIRS = ("tb",)
+CHECKPOINTS = "checkpoints"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,19 +267,32 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
     return record
 
 
+def _latest_step(checkpoints: str) -> str | None:
+    """The newest step folder of an orbax checkpoint directory (its name is the step), or None."""
+    steps = [d for d in os.listdir(checkpoints) if d.isdigit() and os.path.isdir(os.path.join(checkpoints, d))]
+    return max(steps, key=int) if steps else None
+
+
 def write_archive(path: str, root: str, names: list[str]) -> None:
-    """The small result files of the stages ``names`` (and the directories they share) in one ``.tar.gz`` with
-    paths ``campaign/<stage>/...``."""
+    """The small result files of the stages ``names`` (and the directories they share), and of every
+    ``checkpoints`` folder in them the latest step whole, in one ``.tar.gz`` with paths ``campaign/<stage>/...``."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     folders = list(dict.fromkeys(f for n in names for f in (n, STAGES[n].shared if n in STAGES else None) if f))
     with tarfile.open(path, "w:gz") as tar:
+
+        def add(full: str) -> None:
+            tar.add(full, arcname=os.path.relpath(full, os.path.dirname(root)))
+
         for name in folders:
             for folder, dirs, files in os.walk(os.path.join(root, name)):
-                dirs[:] = [d for d in dirs if d not in SKIP_DIRS]
+                if CHECKPOINTS in dirs:
+                    latest = _latest_step(os.path.join(folder, CHECKPOINTS))
+                    if latest is not None:
+                        add(os.path.join(folder, CHECKPOINTS, latest))
+                dirs[:] = [d for d in dirs if d not in SKIP_DIRS + (CHECKPOINTS,)]
                 for file in files:
                     if file.endswith(KEEP_SUFFIXES):
-                        full = os.path.join(folder, file)
-                        tar.add(full, arcname=os.path.relpath(full, os.path.dirname(root)))
+                        add(os.path.join(folder, file))
     print(f"[campaign] wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)", flush=True)
 
 

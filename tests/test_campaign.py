@@ -54,20 +54,28 @@ def test_stages_compile_into_the_repositorys_cache_unless_told_otherwise(campaig
     assert (tmp_path / "cache" / "cache").read_text() == str(tmp_path / "elsewhere")
 
 
-def test_archive_keeps_results_not_checkpoints(campaign, tmp_path):
+def test_archive_keeps_results_and_each_runs_latest_checkpoint(campaign, tmp_path):
     stage = tmp_path / "s"
-    (stage / "checkpoints").mkdir(parents=True)
-    (stage / "checkpoints" / "big.json").write_text("{}")
-    (stage / "runs" / "r1").mkdir(parents=True)
-    (stage / "runs" / "r1" / "summary.json").write_text("{}")
+    run = stage / "runs" / "r1"
+    for step in ("2", "10"):
+        (run / "checkpoints" / step / "state").mkdir(parents=True)
+        (run / "checkpoints" / step / "state" / "array.bin").write_bytes(b"0" * 10)
+    (run / "checkpoints" / "tmp-9").mkdir()
+    (run / "tb").mkdir()
+    (run / "tb" / "events.json").write_text("{}")
+    (run / "summary.json").write_text("{}")
     (stage / "weights.bin").write_bytes(b"0" * 10)
-    (stage / "stage.json").write_text(json.dumps({"status": "done"}))
+    (stage / "stage.json").write_text(json.dumps({"status": "timeout"}))
     path = tmp_path / "out" / "c.tar.gz"
     campaign.write_archive(str(path), str(tmp_path), ["s"])
     with tarfile.open(path) as tar:
-        names = sorted(tar.getnames())
+        files = sorted(m.name for m in tar.getmembers() if m.isfile())
     base = os.path.basename(str(tmp_path))
-    assert names == [f"{base}/s/runs/r1/summary.json", f"{base}/s/stage.json"]
+    assert files == [
+        f"{base}/s/runs/r1/checkpoints/10/state/array.bin",  # step 10 is the latest (not "2": steps sort as numbers)
+        f"{base}/s/runs/r1/summary.json",
+        f"{base}/s/stage.json",
+    ]
 
 
 def test_resume_skips_done_and_unknown_stage_errors(campaign, tmp_path, monkeypatch, capsys):
@@ -82,3 +90,25 @@ def test_resume_skips_done_and_unknown_stage_errors(campaign, tmp_path, monkeypa
     with pytest.raises(SystemExit):
         campaign.main(["nonsense", "--root", root])
     assert "unknown stage(s) nonsense; allowed:" in capsys.readouterr().err
+
+
+def test_an_archived_checkpoint_restores_on_a_fresh_machine(campaign, tmp_path):
+    """The latest step alone, unpacked elsewhere, is what orbax's manager finds and restores (the resume path)."""
+    import numpy as np
+    import orbax.checkpoint as ocp
+
+    checkpoints = tmp_path / "here" / "s" / "runs" / "r1" / "checkpoints"
+    options = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False)
+    manager = ocp.CheckpointManager(str(checkpoints), options=options)
+    for step in (1, 2):
+        manager.save(step, args=ocp.args.StandardSave({"x": np.full(3, float(step))}))
+    manager.wait_until_finished()
+    path = tmp_path / "c.tar.gz"
+    campaign.write_archive(str(path), str(tmp_path / "here"), ["s"])
+    fresh = tmp_path / "fresh"
+    with tarfile.open(path) as tar:
+        tar.extractall(fresh, filter="data")
+    restored = ocp.CheckpointManager(str(fresh / "here" / "s" / "runs" / "r1" / "checkpoints"))
+    assert restored.latest_step() == 2 and restored.all_steps() == [2]
+    state = restored.restore(2, args=ocp.args.StandardRestore({"x": np.zeros(3)}))
+    np.testing.assert_array_equal(state["x"], np.full(3, 2.0))
