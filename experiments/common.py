@@ -33,7 +33,7 @@ from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, config_meta, evaluate_runs, load_run
 from wr2l_jax.evaluation.stats import format_summary, sample_std, seed_summary
 from wr2l_jax.evaluation.steps import BUDGET_NOTE, budget_cell, steps_cell
-from wr2l_jax.train.budget import charge_budget
+from wr2l_jax.train.budget import apply_budget
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.run import latest_checkpoint, train_runs
 
@@ -183,8 +183,7 @@ def ensure_runs(
     base = preset(env, s.preset, algo=algo, **overrides)
     changes = applied_overrides(s, base)
     base = base.override(dict(changes))
-    if base.budget != "learning":  # --set budget=total: the learner's iterations shrink by the charged steps
-        base = charge_budget(dataclasses.replace(base, budget="learning"), base.budget)
+    base = apply_budget(base)  # --set budget=total: the learner's iterations shrink by the charged steps
     configs = {
         (eps, seed): dataclasses.replace(
             base, seed=seed, wr2l=base.wr2l if eps is None else dataclasses.replace(base.wr2l, epsilon=eps)

@@ -125,3 +125,13 @@ def test_phase_ones_charge_grows_with_the_candidate_starts_by_whole_survey_passe
     # The survey now holds phi0, 3 probes, x and 4 candidates: 9 lanes, 2 passes of 5.
     assert charged_steps_per_outer(make_train(starts)) == (2 + 2 * 1) * 5 * 2 * 50 - EVALUATION
     assert charged_steps_per_outer(make_train(config)) == PHASE_ONE
+
+
+def test_wr2l_train_set_to_the_total_budget_has_its_iterations_charged(tmp_path):
+    """``wr2l train --set budget=total`` charges the steps before training, as the figure scripts do."""
+    from wr2l_jax.cli import build_parser
+    from wr2l_jax.cli.train import _config
+
+    argv = ["train", "--env", "cartpole", "--out", str(tmp_path / "run"), "--set", "budget=total"]
+    config, _ = _config(build_parser().parse_args([*argv, "--set", "ppo_iterations=10"]), "cpu")
+    assert (config.budget, config.ppo_iterations) == ("total", 10 - math.ceil(PHASE_ONE / PPO_ITERATION))

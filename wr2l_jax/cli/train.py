@@ -138,8 +138,10 @@ def _config(args: argparse.Namespace, backend: str):
                     file=sys.stderr,
                 )
         with phase(f"{what}, preset {name}, on {backend} — building the task"):
+            from wr2l_jax.train.budget import apply_budget
+
             changes = train_overrides(args)
-            config = preset(args.env, name, algo=changes.pop("algo", DEFAULT_ALGO)).override(changes)
+            config = apply_budget(preset(args.env, name, algo=changes.pop("algo", DEFAULT_ALGO)).override(changes))
         out = out or os.path.join("runs", f"{config.env}-{config.algo}-{name}-seed{config.seed}")
         if not args.resume:
             return config, out

@@ -95,6 +95,13 @@ def charge_budget(config: TrainConfig, mode: str) -> TrainConfig:
     return dataclasses.replace(config, budget=mode, ppo_iterations=kept, learner=learner)
 
 
+def apply_budget(config: TrainConfig) -> TrainConfig:
+    """``config`` charged as its own ``budget`` field says (a ``--set budget=total`` on a preset), ready to train."""
+    if config.budget == "learning":
+        return config
+    return charge_budget(dataclasses.replace(config, budget="learning"), config.budget)
+
+
 def simulated_steps(
     trainer: Trainer, learning: int, outer: int, adversary: int, used: int | None = None
 ) -> dict[str, int]:
