@@ -78,6 +78,8 @@ class Algorithm:
       per_episode_systems: the PPO worlds draw their system at every episode start and keep it to its end
         (:class:`~wr2l_jax.train.randomization.RandomizedTask`); ``worlds`` then returns a ``Systems``.
       uses_ball: estimate H0 and the Wasserstein ball at init (Phase I needs them).
+      uses_probes: hold the ball's probe set to the measured W at init (``TrainerState.probes``), for an algorithm
+        that reports the return on it (WR²L's ``return_probes_min``); the others skip that bucket simulation.
       learner: ``(TrainConfig.learner, task) -> learner`` for a Phase II learner other than PPO (the PPO contract:
         ``init``, ``run``, ``act_fn``, ``evaluate``, ``task``, ``config``); None trains PPO from
         ``TrainConfig.ppo``.
@@ -92,6 +94,7 @@ class Algorithm:
     worlds: Callable[[Trainer, TrainerState, jax.Array], Worlds]
     per_episode_systems: bool = False
     uses_ball: bool = False
+    uses_probes: bool = False
     learner: Callable[[Any, Any], Any] | None = None
     learner_config: type | None = None
     default: Callable[[str], Any] | None = None
@@ -171,7 +174,7 @@ def _randomized(config) -> str:
     return f"±{config.randomization.half_width:g}"
 
 
-WR2L = Algorithm(_wr2l, uses_ball=True, detail=lambda c: f"ε={c.wr2l.epsilon:g}")
+WR2L = Algorithm(_wr2l, uses_ball=True, uses_probes=True, detail=lambda c: f"ε={c.wr2l.epsilon:g}")
 PPO_AT_PHI0 = Algorithm(_nominal)
 DOMAIN_RANDOMIZATION = Algorithm(_domain_randomization, per_episode_systems=True, detail=_randomized)
 DR_OVER_BALL = Algorithm(

@@ -73,7 +73,7 @@ class TrainerState:
       h0_floored: ``[]`` int32 eigenvalues of H0 raised to the positive-definite floor.
       probes: ``[2d + 1, d]`` the ball's fixed probe set (:func:`~wr2l_jax.adversary.probe_set`: the center and
         its semi-axis ends, held to the measured ball), where WR²L reports the return every outer iteration (the
-        reference alone for algorithms without a ball).
+        reference alone for algorithms that report none: ``Algorithm.uses_probes``).
       epsilon: ``[]`` radius ε (traced, so a sweep over ε is a ``vmap``).
       outer: ``[]`` int32 outer iterations done.
       key: the run's base key; outer iteration ``i`` uses ``fold_in(key, i)``.
@@ -229,7 +229,7 @@ class Trainer:
         d = self.parameterization.size
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
         probes = jnp.zeros((2 * d + 1, d))
-        if self.algorithm.uses_ball:
+        if self.algorithm.uses_probes:
             measured = self.wasserstein(bucket) if self.config.wr2l.constraint == "measured" else None
             probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured)
         initial = self.ppo.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
