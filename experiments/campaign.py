@@ -105,11 +105,13 @@ def _figure_stages(
     task: tuple[str, ...] = ("--envs", "hopper"),
     wr2l: tuple[str, ...] = (),
     budget: tuple[str, ...] = FIGURE_BUDGET,
+    seeds: tuple[str, ...] = ("--seeds", "3"),
 ) -> tuple[Stage, ...]:
-    """One stage per algorithm of a figure (its 3 seeds vmapped: one compile), all sharing ``{root}/<fig>``: each
+    """One stage per algorithm of a figure (its seeds vmapped: one compile), all sharing ``{root}/<fig>``: each
     trains and evaluates its own group and rewrites the table and plot with every group complete so far.
     ``task`` names the figure's task as its script takes it; ``wr2l`` are extra arguments of the WR²L stage;
-    ``budget`` the ``--set`` arguments that fix every run's budget."""
+    ``budget`` the ``--set`` arguments that fix every run's budget; ``seeds`` the arguments that choose them."""
+    count = seeds[seeds.index("--seeds") + 1]
     baselines = [a for a in algos if a != "wr2l"]
     return tuple(
         Stage(
@@ -121,6 +123,7 @@ def _figure_stages(
                     "--preset",
                     "paper",
                     *task,
+                    *seeds,
                     "--algos",
                     algo,
                     *(wr2l if algo == "wr2l" else ()),
@@ -134,7 +137,7 @@ def _figure_stages(
                 ),
             ),
             timeout_s=540,
-            what=f"{what}: {algo}, 3 seeds, and its evaluation; the table and plot gather every finished group",
+            what=f"{what}: {algo}, {count} seeds, and its evaluation; the table and plot gather every finished group",
             shared=fig,
         )
         for algo in algos
@@ -188,6 +191,16 @@ STAGES: dict[str, Stage] = {
             task=("--env", "inverted_pendulum"),
             wr2l=("--epsilons", "0.01", "0.1", "0.4", "1.5", "6", "25"),
             budget=(),  # the preset's 30 outer iterations (4.9M env steps): the CPU groups' budget, one table
+        ),
+        *_figure_stages(
+            "fig2-fresh",
+            "fig2_pendulum.py",
+            "inverted_pendulum pole length on 5 fresh seeds (10-14), ε = 0.4 fixed by its reach",
+            ("wr2l", "ppo", "dr", "dr-ball", "pr-mdp", "epopt"),
+            task=("--env", "inverted_pendulum"),
+            wr2l=("--epsilons", "0.4", "--starts", "0", "6"),
+            budget=(),
+            seeds=("--seeds", "5", "--first-seed", "10"),
         ),
         *_figure_stages("fig3", "fig3_torso_density.py", "hopper 1D (torso density)", ("wr2l", "ppo", "dr", "epopt")),
         *_figure_stages("fig4", "fig4_heatmaps.py", "hopper 2D heat maps (two ε)", ("wr2l", "ppo", "dr", "epopt")),
@@ -314,8 +327,10 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown stage(s) {', '.join(unknown)}; allowed: {', '.join(STAGES)}")
     if args.list or not args.stages:
+        width = max(map(len, STAGES))
         for s in STAGES.values():
-            print(f"{s.name:16s} {stage_status(s.name, args.root) or 'not run':8s} ≤{s.timeout_s:4.0f} s  {s.what}")
+            status = stage_status(s.name, args.root) or "not run"
+            print(f"{s.name:{width}s} {status:8s} ≤{s.timeout_s:4.0f} s  {s.what}")
         return 0
     device, t_start, ran = _device(), time.perf_counter(), []
     print(f"[campaign] device: {device}", flush=True)

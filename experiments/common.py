@@ -72,7 +72,22 @@ def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
         "--seeds",
         type=int,
         default=None,
-        help=f"seeds 0..N-1 per algorithm (default 3 for paper, {smoke_seeds} for smoke)",
+        help=f"N seeds per algorithm, from --first-seed on (default 3 for paper, {smoke_seeds} for smoke)",
+    )
+    p.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="the first seed (default 0): a result re-run on seeds that no choice was made on starts elsewhere, "
+        "e.g. --first-seed 10",
+    )
+    p.add_argument(
+        "--starts",
+        nargs="+",
+        type=int,
+        default=None,
+        help="WR²L groups by Phase I's multi-start: wr2l.starts = K for each K given (0: the paper's Phase I), "
+        "one group each, e.g. --starts 0 6 (default: the preset's)",
     )
     p.add_argument(
         "--runs",
@@ -126,6 +141,7 @@ class Setup:
     train_algos: tuple[str, ...] | None = None  # None: any algorithm may train
     overrides: tuple[tuple[str, str], ...] = ()
     as_they_stand: bool = False
+    starts: tuple[int | None, ...] = (None,)  # WR²L's groups by wr2l.starts; None: the preset's
 
 
 def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
@@ -134,6 +150,12 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
     n = args.seeds if args.seeds is not None else (3 if args.preset == "paper" else smoke_seeds)
     if n < 1:
         raise SystemExit(f"--seeds = {n}; allowed: an integer >= 1")
+    first = getattr(args, "first_seed", 0)
+    if first < 0:
+        raise SystemExit(f"--first-seed = {first}; allowed: an integer >= 0")
+    starts = getattr(args, "starts", None) or [None]
+    if any(k is not None and k < 0 for k in starts):
+        raise SystemExit(f"--starts = {' '.join(map(str, starts))}; allowed: integers >= 0")
     if args.preset == "paper":
         runs, out = args.runs or os.path.join(REPO, "runs"), args.out or RESULTS
     else:
@@ -144,7 +166,7 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
     algos = getattr(args, "algos", None)
     return Setup(
         args.preset,
-        tuple(range(n)),
+        tuple(range(first, first + n)),
         runs,
         out,
         EVAL_SIZES[args.preset],
@@ -152,6 +174,7 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
         None if algos is None else tuple(algos),
         overrides,
         bool(getattr(args, "as_they_stand", False)),
+        tuple(dict.fromkeys(starts)),
     )
 
 
@@ -167,22 +190,32 @@ def run_path(s: Setup, config, overrides: tuple[tuple[str, str], ...] = ()) -> s
     ``overrides``: the ``--set`` changes it was made with."""
     params = config.params if isinstance(config.params, str) else "-".join(config.params)
     detail = algo_detail(config, "-").replace("ε=", "eps").replace("±", "r").replace(" worst ", "-f")
-    detail = detail.replace("α=", "alpha").replace("F=", "force")
+    detail = detail.replace("α=", "alpha").replace("F=", "force").replace(" from φ0", "-phi0start")
+    detail = detail.replace(" ", "-").replace("=", "")  # WR²L's Phase I mode: "eps0.4-starts6"
     if overrides:  # a changed budget or setting is a different run
         detail += "-set" + hashlib.sha1(repr(overrides).encode()).hexdigest()[:8]
     return os.path.join(s.runs, f"{config.env}-{params}-{config.algo}{detail}-{s.preset}-seed{config.seed}")
 
 
 def ensure_runs(
-    s: Setup, env: str, algo: str, seeds: Sequence[int], epsilons: Sequence[float | None] = (None,), **overrides
+    s: Setup,
+    env: str,
+    algo: str,
+    seeds: Sequence[int],
+    epsilons: Sequence[float | None] = (None,),
+    starts: int | None = None,
+    **overrides,
 ) -> dict[float | None, list[str]]:
     """The run directories of ``algo`` for every (ε, seed), ``{ε: [path per seed]}``; the missing ones are trained
     together as one vmapped program (:func:`wr2l_jax.train.run.train_runs`: they differ only in seed and ε).
-    ``ε = None`` keeps the preset's. A run directory that holds ``summary.json`` is reused. An algorithm outside
-    ``s.train_algos`` trains nothing: its groups are ``None`` unless all their runs are complete."""
+    ``ε = None`` keeps the preset's, and so does ``starts = None`` its ``wr2l.starts``. A run directory that holds
+    ``summary.json`` is reused. An algorithm outside ``s.train_algos`` trains nothing: its groups are ``None``
+    unless all their runs are complete."""
     base = preset(env, s.preset, algo=algo, **overrides)
     changes = applied_overrides(s, base)
     base = base.override(dict(changes))
+    if starts is not None:  # a Phase I mode is a WR²L setting, not a --set change: the run's name says it
+        base = dataclasses.replace(base, wr2l=dataclasses.replace(base.wr2l, starts=starts))
     base = apply_budget(base)  # --set budget=total: the learner's iterations shrink by the charged steps
     configs = {
         (eps, seed): dataclasses.replace(
@@ -251,9 +284,23 @@ def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
     }
 
 
-def wr2l_label(env: str, preset_name: str, epsilon: float | None) -> str:
-    """``wr2l ε = E`` with the preset's ε where ``epsilon`` is None."""
-    return f"wr2l ε = {preset(env, preset_name).wr2l.epsilon if epsilon is None else epsilon:g}"
+def wr2l_label(env: str, preset_name: str, epsilon: float | None, starts: int | None = None) -> str:
+    """``wr2l ε = E`` with the preset's ε where ``epsilon`` is None, and ``starts = K`` where a multi-start
+    Phase I is asked for (``starts = 0`` where the paper's is asked for beside one)."""
+    label = f"wr2l ε = {preset(env, preset_name).wr2l.epsilon if epsilon is None else epsilon:g}"
+    return label if starts is None else f"{label} starts = {starts}"
+
+
+def wr2l_groups(
+    s: Setup, env: str, params: str, epsilons: Sequence[float | None] = (None,)
+) -> dict[str, list[str] | None]:
+    """WR²L's groups, ``{label: [path per seed]}``, for every ε and every Phase I mode of ``s.starts``
+    (one vmapped program per mode: ``starts`` sets the batch's width)."""
+    return {
+        wr2l_label(env, s.preset, eps, starts): paths
+        for starts in s.starts
+        for eps, paths in ensure_runs(s, env, "wr2l", s.seeds, epsilons, starts, params=params).items()
+    }
 
 
 def _evaluation_cache(path: str, systems, s: Setup, seed: int) -> str:

@@ -17,14 +17,13 @@ import os
 
 from common import (
     baseline_groups,
-    ensure_runs,
     evaluate_and_plot,
     overrides_note,
     parser,
     progress_note,
     setup,
     table_rows,
-    wr2l_label,
+    wr2l_groups,
     write_markdown,
 )
 
@@ -50,9 +49,7 @@ def main() -> None:
     args = p.parse_args()
     s = setup(args, smoke_seeds=2)
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
-    runs = ensure_runs(s, env, "wr2l", s.seeds, args.epsilons or [None], params="1d")
-    groups = {wr2l_label(env, s.preset, eps): paths for eps, paths in runs.items()}
-    groups |= baseline_groups(s, env, "1d")
+    groups = wr2l_groups(s, env, "1d", args.epsilons or [None]) | baseline_groups(s, env, "1d")
     sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
     png = f"fig2_{env}_pole_length.png"
     results = evaluate_and_plot(

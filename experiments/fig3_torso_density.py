@@ -14,13 +14,12 @@ import os
 
 from common import (
     baseline_groups,
-    ensure_runs,
     evaluate_and_plot,
     overrides_note,
     parser,
     setup,
     table_rows,
-    wr2l_label,
+    wr2l_groups,
     write_markdown,
 )
 
@@ -38,10 +37,7 @@ def main() -> None:
     sweep = Sweep("torso.density", 500.0, 3000.0, s.size.points)
     sections = []
     for env in envs:
-        groups = {
-            wr2l_label(env, s.preset, None): ensure_runs(s, env, "wr2l", s.seeds, params="1d")[None],
-            **baseline_groups(s, env, "1d"),
-        }
+        groups = wr2l_groups(s, env, "1d") | baseline_groups(s, env, "1d")
         png = f"fig3_{env}_torso_density.png"
         results = evaluate_and_plot(
             groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png, f"{env}: torso density"

@@ -17,13 +17,12 @@ import os
 
 from common import (
     baseline_groups,
-    ensure_runs,
     evaluate_and_plot,
     overrides_note,
     parser,
     setup,
     table_rows,
-    wr2l_label,
+    wr2l_groups,
     write_markdown,
 )
 
@@ -69,9 +68,7 @@ def main() -> None:
     sections = []
     for env in envs:
         epsilons = args.epsilons or (PAPER_EPSILONS[env] if s.preset == "paper" else PAPER_EPSILONS[env][:1])
-        groups = baseline_groups(s, env, "2d")
-        for eps, paths in ensure_runs(s, env, "wr2l", s.seeds, epsilons, params="2d").items():
-            groups[wr2l_label(env, s.preset, eps)] = paths
+        groups = baseline_groups(s, env, "2d") | wr2l_groups(s, env, "2d", epsilons)
         name = f"fig4_{env}_density_friction.png"
         results = evaluate_and_plot(groups, _systems(s.size.points), s, name, f"{env}: torso density × ground friction")
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))

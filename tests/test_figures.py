@@ -99,3 +99,38 @@ def test_a_learner_setting_changes_only_the_runs_whose_learner_has_it():
     }
     assert names[(both, "wr2l")] == names[(budget_only, "wr2l")]
     assert names[(both, "epopt-traj")] != names[(budget_only, "epopt-traj")]
+
+
+def test_fresh_seeds_and_phase_one_modes_are_groups_of_their_own(tmp_path):
+    """``--first-seed 10 --seeds 5`` trains seeds 10–14; ``--starts 0 6`` makes two WR²L groups (the paper's Phase I
+    and the multi-start one) whose runs live apart, while the preset's own mode keeps its old run name."""
+    sys.path.insert(0, os.path.join(REPO, "experiments"))
+    import dataclasses
+
+    import common
+
+    p = common.parser("test")
+    args = p.parse_args(
+        ["--preset", "paper", "--seeds", "5", "--first-seed", "10", "--starts", "0", "6", "--runs", str(tmp_path)]
+        + ["--out", str(tmp_path)]
+    )
+    s = common.setup(args)
+    assert s.seeds == (10, 11, 12, 13, 14) and s.starts == (0, 6)
+    base = dataclasses.replace(preset("inverted_pendulum", "paper", algo="wr2l"), seed=10)
+    multi = dataclasses.replace(base, wr2l=dataclasses.replace(base.wr2l, starts=6))
+    from_phi0 = dataclasses.replace(base, wr2l=dataclasses.replace(base.wr2l, start="phi0"))
+    names = [os.path.basename(common.run_path(s, c)) for c in (base, multi, from_phi0)]
+    assert names == [
+        "inverted_pendulum-1d-wr2l-eps0.4-paper-seed10",
+        "inverted_pendulum-1d-wr2l-eps0.4-starts6-paper-seed10",
+        "inverted_pendulum-1d-wr2l-eps0.4-phi0start-paper-seed10",
+    ]
+    labels = [common.wr2l_label("inverted_pendulum", "paper", None, k) for k in (None, 0, 6)]
+    assert labels == ["wr2l ε = 0.4", "wr2l ε = 0.4 starts = 0", "wr2l ε = 0.4 starts = 6"]
+    for bad in (["--first-seed", "-1"], ["--starts", "-2"]):
+        try:
+            common.setup(p.parse_args(["--runs", str(tmp_path), "--out", str(tmp_path), *bad]))
+        except SystemExit as stop:
+            assert bad[1] in str(stop) and "allowed" in str(stop)
+        else:
+            raise AssertionError(f"{bad} was accepted")

@@ -174,7 +174,15 @@ def _randomized(config) -> str:
     return f"±{config.randomization.half_width:g}"
 
 
-WR2L = Algorithm(_wr2l, uses_ball=True, uses_probes=True, detail=lambda c: f"ε={c.wr2l.epsilon:g}")
+def _wr2l_detail(config) -> str:
+    """``ε=0.4``, and Phase I's mode where it is not the default: ``starts=6`` (multi-start), ``from φ0``."""
+    words = [f"ε={config.wr2l.epsilon:g}"]
+    words += [f"starts={config.wr2l.starts}"] if config.wr2l.starts else []
+    words += ["from φ0"] if config.wr2l.start == "phi0" else []
+    return " ".join(words)
+
+
+WR2L = Algorithm(_wr2l, uses_ball=True, uses_probes=True, detail=_wr2l_detail)
 PPO_AT_PHI0 = Algorithm(_nominal)
 DOMAIN_RANDOMIZATION = Algorithm(_domain_randomization, per_episode_systems=True, detail=_randomized)
 DR_OVER_BALL = Algorithm(
