@@ -28,6 +28,7 @@ from common import (
 )
 
 from wr2l_jax.envs import make
+from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 
@@ -49,7 +50,8 @@ def main() -> None:
     args = p.parse_args()
     s = setup(args, smoke_seeds=2)
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
-    groups = wr2l_groups(s, env, "1d", args.epsilons or [None]) | baseline_groups(s, env, "1d")
+    wr2l = wr2l_groups(s, env, "1d", args.epsilons or [None])
+    groups = wr2l | baseline_groups(s, env, "1d")
     sweep = Sweep("pole.length", 0.3, 3.0, s.size.points)
     png = f"fig2_{env}_pole_length.png"
     results = evaluate_and_plot(
@@ -64,12 +66,9 @@ def main() -> None:
     notes += overrides_note(s)
     if s.as_they_stand:
         notes += progress_note(groups)
-    write_markdown(
-        os.path.join(s.out, f"fig2_{env}.md"),
-        "Fig. 2: pole length",
-        notes,
-        [(f"{env} pole length sweep", table_rows(results))],
-    )
+    markdown = os.path.join(s.out, f"fig2_{env}.md")
+    write_markdown(markdown, "Fig. 2: pole length", notes, [(f"{env} pole length sweep", table_rows(results))])
+    append_trace_section(markdown, wr2l)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,7 @@ from common import (
     write_markdown,
 )
 
+from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 ENVS = ("hopper", "walker2d")
@@ -35,9 +36,11 @@ def main() -> None:
     s = setup(args)
     envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
     sweep = Sweep("torso.density", 500.0, 3000.0, s.size.points)
-    sections = []
+    sections, traced = [], {}
     for env in envs:
-        groups = wr2l_groups(s, env, "1d") | baseline_groups(s, env, "1d")
+        wr2l = wr2l_groups(s, env, "1d")
+        traced |= {f"{env}: {label}": paths for label, paths in wr2l.items()}
+        groups = wr2l | baseline_groups(s, env, "1d")
         png = f"fig3_{env}_torso_density.png"
         results = evaluate_and_plot(
             groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png, f"{env}: torso density"
@@ -49,7 +52,9 @@ def main() -> None:
         f"Mean ± std over seeds."
     )
     notes += overrides_note(s)
-    write_markdown(os.path.join(s.out, "fig3_torso_density.md"), "Fig. 3: torso density", notes, sections)
+    markdown = os.path.join(s.out, "fig3_torso_density.md")
+    write_markdown(markdown, "Fig. 3: torso density", notes, sections)
+    append_trace_section(markdown, traced)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from common import (
     write_markdown,
 )
 
+from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 PAPER_EPSILONS = {"hopper": (0.003, 0.015), "walker2d": (0.1, 1.0), "halfcheetah": (0.005, 0.03)}
@@ -65,10 +66,12 @@ def main() -> None:
     args = p.parse_args()
     s = setup(args)
     envs = args.envs or (tuple(PAPER_EPSILONS) if s.preset == "paper" else ("hopper",))
-    sections = []
+    sections, traced = [], {}
     for env in envs:
         epsilons = args.epsilons or (PAPER_EPSILONS[env] if s.preset == "paper" else PAPER_EPSILONS[env][:1])
-        groups = baseline_groups(s, env, "2d") | wr2l_groups(s, env, "2d", epsilons)
+        wr2l = wr2l_groups(s, env, "2d", epsilons)
+        traced |= {f"{env}: {label}": paths for label, paths in wr2l.items()}
+        groups = baseline_groups(s, env, "2d") | wr2l
         name = f"fig4_{env}_density_friction.png"
         results = evaluate_and_plot(groups, _systems(s.size.points), s, name, f"{env}: torso density × ground friction")
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
@@ -78,7 +81,9 @@ def main() -> None:
         f"Mean ± std over seeds; heat maps show the mean over seeds."
     )
     notes += overrides_note(s)
-    write_markdown(os.path.join(s.out, "fig4_heatmaps.md"), "Fig. 4: torso density × friction", notes, sections)
+    markdown = os.path.join(s.out, "fig4_heatmaps.md")
+    write_markdown(markdown, "Fig. 4: torso density × friction", notes, sections)
+    append_trace_section(markdown, traced)
 
 
 if __name__ == "__main__":

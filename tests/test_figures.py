@@ -50,6 +50,7 @@ def test_a_figure_split_over_two_calls_gathers_both_groups(tmp_path):
     table = (tmp_path / "fig2_cartpole.md").read_text()
     assert "| wr2l ε = 0.01 | 1 |" in table and "| ppo |" not in table
     assert "`outer_iterations=2`" in table  # the changed budget is stated
+    assert "## Where each WR²L run's adversary went" in table and "| wr2l ε = 0.01 seed 0 | 2 |" in table
     second = _figure(tmp_path, "ppo")
     table = (tmp_path / "fig2_cartpole.md").read_text()
     assert "| wr2l ε = 0.01 | 1 |" in table and "| ppo | 1 |" in table
