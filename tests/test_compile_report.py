@@ -43,3 +43,26 @@ def test_solver_calls_are_counted():
     a = jnp.eye(3) * 2.0
     size = program_size(jax.jit(jax.vmap(solve, in_axes=(None, 0))).lower(a, jnp.ones((4, 3))).as_text())
     assert size.solver_calls >= 1
+
+
+def test_compiler_options_are_parsed_and_reach_xla():
+    """``--xla`` values become typed XLA options; an option XLA does not know fails its compile (so they are passed
+    through, not dropped); a malformed one is refused naming itself."""
+    import jax
+    import jax.numpy as jnp
+    import pytest
+
+    from wr2l_jax.bench.compile_report import measure
+    from wr2l_jax.cli.bench import compiler_options
+
+    parsed = compiler_options(["xla_gpu_autotune_level=0", "xla_llvm_disable_expensive_passes=true", "xla_x=1e-3"])
+    assert parsed == {"xla_gpu_autotune_level": 0, "xla_llvm_disable_expensive_passes": True, "xla_x": 1e-3}
+    assert compiler_options(["xla_gpu_enable_command_buffer="]) == {"xla_gpu_enable_command_buffer": ""}
+    for bad in ("gpu_autotune_level=0", "xla_gpu_autotune_level"):
+        with pytest.raises(ValueError, match=bad):
+            compiler_options([bad])
+    x = jax.ShapeDtypeStruct((3,), jnp.float32)
+    report = measure("sin", jnp.sin, (x,), compiler_options={"xla_backend_optimization_level": 0})
+    assert report.compile_s is not None and report.size.ops >= 1
+    with pytest.raises(Exception, match="xla_no_such_option"):
+        measure("sin", jnp.sin, (x,), compiler_options={"xla_no_such_option": 1})

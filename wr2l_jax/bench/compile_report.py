@@ -107,8 +107,11 @@ class ProgramReport:
         return {"name": self.name, **self.size._asdict(), "lower_s": self.lower_s, "compile_s": self.compile_s}
 
 
-def measure(name: str, fn: Callable, args: tuple, compile: bool = True) -> ProgramReport:
-    """Lower ``jax.jit(fn)(*args)``, count it, and (with ``compile``) compile it cold."""
+def measure(
+    name: str, fn: Callable, args: tuple, compile: bool = True, compiler_options: dict[str, Any] | None = None
+) -> ProgramReport:
+    """Lower ``jax.jit(fn)(*args)``, count it, and (with ``compile``) compile it cold, with XLA's
+    ``compiler_options`` (``{"xla_gpu_autotune_level": 0}``: the levers of the compile table) where given."""
     t0 = time.perf_counter()
     with counting_physics_steps():
         lowered = jax.jit(fn).lower(*args)
@@ -117,7 +120,7 @@ def measure(name: str, fn: Callable, args: tuple, compile: bool = True) -> Progr
     compile_s = None
     if compile:
         t0 = time.perf_counter()
-        lowered.compile()
+        lowered.compile(compiler_options=compiler_options)
         compile_s = time.perf_counter() - t0
     return ProgramReport(name, size, lower_s, compile_s)
 
@@ -171,9 +174,17 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
 PROGRAMS = ("init", "ppo", "wr2l", "evaluation")  # the keys of training_programs' rows, in order
 
 
-def run_report(env: str, preset_name: str = "smoke", compile: bool = True, on_row=None, programs=PROGRAMS) -> dict:
-    """The compile report of ``env``'s ``programs`` (keys of :data:`PROGRAMS`, :func:`training_programs`), cold;
-    ``on_row(document)`` after each program, so a run cut off keeps what it measured."""
+def run_report(
+    env: str,
+    preset_name: str = "smoke",
+    compile: bool = True,
+    on_row=None,
+    programs=PROGRAMS,
+    compiler_options: dict[str, Any] | None = None,
+) -> dict:
+    """The compile report of ``env``'s ``programs`` (keys of :data:`PROGRAMS`, :func:`training_programs`), cold,
+    with XLA's ``compiler_options`` where given; ``on_row(document)`` after each program, so a run cut off keeps
+    what it measured."""
     unknown = [p for p in programs if p not in PROGRAMS]
     if unknown:
         raise ValueError(f"programs {', '.join(unknown)}: unknown; allowed: {', '.join(PROGRAMS)}")
@@ -185,13 +196,14 @@ def run_report(env: str, preset_name: str = "smoke", compile: bool = True, on_ro
         "device": f"{device.platform} {device.device_kind}",
         "jax": jax.__version__,
         "persistent_cache": "off",
+        "compiler_options": dict(compiler_options or {}),
         "programs": [],
     }
     for key, (name, fn, args) in zip(PROGRAMS, training_programs(env, preset_name), strict=True):
         if key not in programs:
             continue
         print(f"[compile report] {name}: lowering{' and compiling' if compile else ''} ...", flush=True)
-        document["programs"].append(measure(name, fn, args, compile=compile).as_dict())
+        document["programs"].append(measure(name, fn, args, compile, compiler_options).as_dict())
         if on_row is not None:
             on_row(document)
     return document

@@ -16,6 +16,7 @@ def _command(args: argparse.Namespace) -> str:
     if args.compile is not None:
         words += ["--compile", args.compile, "--preset", args.preset, "--programs", args.programs]
         words += ["--no-compile"] if args.no_compile else []
+        words += [w for option in args.xla or () for w in ("--xla", option)]
     words += [
         w
         for flag, value in (("--env", args.env), ("--batch", args.batch))
@@ -23,6 +24,35 @@ def _command(args: argparse.Namespace) -> str:
         for w in (flag, str(value))
     ]
     return shlex.join(words)
+
+
+def compiler_options(assignments) -> dict[str, bool | int | float | str]:
+    """``["xla_gpu_autotune_level=0", ...]`` as XLA compiler options: ``true``/``false`` as booleans, numbers as
+    numbers, the rest as strings."""
+    options: dict[str, bool | int | float | str] = {}
+    for assignment in assignments:
+        key, sep, text = assignment.partition("=")
+        if not sep or not key.startswith("xla_"):
+            raise ValueError(f"--xla {assignment!r}; allowed: xla_NAME=VALUE (an XLA flag without its dashes)")
+        lowered = text.lower()
+        if lowered in ("true", "false"):
+            options[key] = lowered == "true"
+            continue
+        for kind in (int, float):
+            try:
+                options[key] = kind(text)
+                break
+            except ValueError:
+                continue
+        else:
+            options[key] = text
+    return options
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.xla and args.compile is None:
+        raise ValueError(f"--xla {args.xla[0]} without --compile ENV; allowed: only with the compile report")
+    compiler_options(args.xla or ())
 
 
 def _compile_report(args: argparse.Namespace) -> int:
@@ -40,8 +70,10 @@ def _compile_report(args: argparse.Namespace) -> int:
         with open(path, "w") as f:
             json.dump({**kept, "compile": {**report, "command": _command(args)}}, f, indent=2)
 
-    report = run_report(args.compile, args.preset, not args.no_compile, write, args.programs.split(","))
-    print(f"{report['env']} ({report['preset']} preset) on {report['device']}, persistent cache off:")
+    options = compiler_options(args.xla or ())
+    report = run_report(args.compile, args.preset, not args.no_compile, write, args.programs.split(","), options)
+    with_options = "".join(f", {k}={v}" for k, v in options.items())
+    print(f"{report['env']} ({report['preset']} preset) on {report['device']}, persistent cache off{with_options}:")
     print(format_table(report["programs"]))
     print(f"wrote {path}")
     return 0
@@ -96,4 +128,11 @@ def add_bench(sub) -> None:
         default="init,ppo,wr2l,evaluation",
         help="with --compile: which programs, comma-separated (default: init,ppo,wr2l,evaluation)",
     )
-    p.set_defaults(func=cmd_bench)
+    p.add_argument(
+        "--xla",
+        action="append",
+        metavar="xla_NAME=VALUE",
+        help="with --compile: an XLA compiler option for every program's compile, e.g. --xla "
+        "xla_gpu_autotune_level=0 (repeatable): the compile table's levers, measured one process each",
+    )
+    p.set_defaults(func=cmd_bench, check=_check)
