@@ -45,7 +45,7 @@ device-wheels: $(UV)
 	UV=$(UV) bash .ci/device_wheels.sh
 
 test: $(STAMP)
-	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile tests $(ARGS)
+	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile --durations=25 tests $(ARGS)
 
 # A contributor's loop: the suite less the learning tests (marked slow), which CI's `make test` runs.
 test-fast: $(STAMP)
