@@ -8,16 +8,16 @@ import jax
 import numpy as np
 import pytest
 
+from wr2l_jax import algorithm_table
 from wr2l_jax.algorithm_table import ENTRIES
 from wr2l_jax.cli import main
 from wr2l_jax.evaluation import load_run, sweep_systems
 from wr2l_jax.evaluation.runs import evaluate_runs
 from wr2l_jax.evaluation.systems import Sweep
-from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import preset
 
 # Every baseline with a Phase II learner of its own.
-ALGOS = [name for name in ENTRIES if algorithms.get(name).learner is not None]
+ALGOS = [name for name in ENTRIES if algorithm_table.load(name).learner is not None]
 FILES = ("config.json", "metrics.jsonl", "summary.json", "curves.png", "phi.png", "tb", "checkpoints")
 
 

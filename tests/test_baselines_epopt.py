@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from wr2l_jax.baselines.config import TrajectoryCVaRConfig
+from wr2l_jax.baselines.cvar import num_selected
 from wr2l_jax.baselines.epopt import (
     first_episodes,
     make_trajectory_cvar,
-    num_selected,
     update_weights,
     worst_trajectory_weights,
 )

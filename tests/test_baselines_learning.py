@@ -13,15 +13,15 @@ import jax
 import numpy as np
 import pytest
 
+from wr2l_jax import algorithm_table
 from wr2l_jax.algorithm_table import ENTRIES
 from wr2l_jax.envs import make
-from wr2l_jax.train import algorithms
 
 pytestmark = pytest.mark.slow  # learning tests: `make test` runs them, `make test-fast` does not
 
 # Every algorithm with a learner of its own that trains at φ0; EPOpt's trajectory CVaR learns under random systems
 # (tests/test_baselines_epopt.py).
-LEARNERS = [name for name in ENTRIES if algorithms.get(name).learner is not None and name != "epopt-traj"]
+LEARNERS = [name for name in ENTRIES if algorithm_table.load(name).learner is not None and name != "epopt-traj"]
 CHUNKS = 10
 THRESHOLD = 450.0  # of the cart-pole's 500
 
@@ -30,7 +30,7 @@ THRESHOLD = 450.0  # of the cart-pole's 500
 def test_baseline_reaches_the_threshold_on_the_cartpole(algo):
     task = make("cartpole")
     model = task.base_model
-    algorithm = algorithms.get(algo)
+    algorithm = algorithm_table.load(algo)
     config = algorithm.default("cartpole")
     learner = algorithm.learner(config, task)
     run = jax.jit(lambda state, key: learner.run(state, model, key, config.static.num_iterations // CHUNKS))

@@ -2,11 +2,11 @@
 
 import pytest
 
+from wr2l_jax import algorithm_table
 from wr2l_jax.algorithm_table import ENTRIES
 from wr2l_jax.cli import build_parser
 from wr2l_jax.cli.train import train_overrides
 from wr2l_jax.config_paths import parse_assignments
-from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import TrainConfig, preset
 
 
@@ -60,7 +60,7 @@ def test_set_on_the_command_line_wins_over_the_flags():
 def test_config_json_round_trips_for_every_algorithm(algo):
     config = preset("hopper", "smoke", algo=algo)
     assert TrainConfig.from_json(config.to_json()) == config
-    wanted = algorithms.get(algo).learner_config
+    wanted = algorithm_table.load(algo).learner_config
     if wanted is not None:  # a baseline's own learner, at the PPO budget
         ppo = preset("hopper", "smoke", algo="ppo")
         assert isinstance(config.learner, wanted)

@@ -2,6 +2,8 @@
 
 import ast
 import pathlib
+import subprocess
+import sys
 
 PACKAGE = pathlib.Path(__file__).resolve().parents[1] / "wr2l_jax"
 # Lowest first; a module may import its own layer and those below it.
@@ -41,24 +43,29 @@ def _module_name(path: pathlib.Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _imports(path: pathlib.Path) -> set[str]:
-    """Modules of the package that ``path`` imports when it is imported (not inside functions or TYPE_CHECKING)."""
+def _imports(path: pathlib.Path, modules: set[str], type_checking: bool) -> set[str]:
+    """Modules of the package that ``path`` imports when it is imported (not inside functions), with those under
+    ``if TYPE_CHECKING:`` where ``type_checking``. ``from package import name`` is an import of the submodule
+    ``package.name`` where there is one, else of ``package``."""
     found = set()
     for node in ast.parse(path.read_text()).body:
-        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test) and not type_checking:
             continue
         for sub in ast.walk(node) if isinstance(node, ast.If | ast.Try) else [node]:
             if isinstance(sub, ast.ImportFrom) and sub.module and sub.module.startswith("wr2l_jax"):
-                found.add(sub.module)
-                found.update(f"{sub.module}.{a.name}" for a in sub.names)
+                found.update(
+                    f"{sub.module}.{a.name}" if f"{sub.module}.{a.name}" in modules else sub.module for a in sub.names
+                )
             elif isinstance(sub, ast.Import):
                 found.update(a.name for a in sub.names if a.name.startswith("wr2l_jax"))
     return found
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(type_checking: bool = False) -> dict[str, set[str]]:
     modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
-    return {m: {i for i in _imports(p) if i in modules and i != m} for m, p in modules.items()}
+    return {
+        m: {i for i in _imports(p, set(modules), type_checking) if i in modules and i != m} for m, p in modules.items()
+    }
 
 
 def test_no_module_imports_a_higher_layer():
@@ -73,21 +80,35 @@ def test_no_module_imports_a_higher_layer():
 
 
 def test_the_import_graph_has_no_cycles():
-    graph, state, cycles = _graph(), {}, []
+    """No cycle at all: type-only imports count (a cycle through them is still a knot in the design), and so does a
+    package whose submodule imports names from the package's ``__init__``."""
+    graph, state, cycles = _graph(type_checking=True), {}, []
 
     def visit(node, stack):
         state[node] = "open"
         for dep in graph[node]:
-            # A package importing its own submodules (its __init__ re-exports) is not a cycle.
-            if node.startswith(dep + ".") or dep.startswith(node + "."):
-                continue
             if state.get(dep) == "open":
-                cycles.append(stack + [dep])
+                cycles.append(stack[stack.index(dep) :] + [dep])
             elif dep not in state:
                 visit(dep, stack + [dep])
         state[node] = "done"
 
-    for module in graph:
+    for module in sorted(graph):
         if module not in state:
             visit(module, [module])
     assert not cycles, cycles
+
+
+def test_a_config_is_built_without_importing_a_learner():
+    """A configuration needs each algorithm's config type, preset and shapes rule, not its learner: building and
+    reading back a baseline's config imports no learner module (the trainer imports it, lazily)."""
+    code = (
+        "import sys\n"
+        "from wr2l_jax.train.config import TrainConfig, preset\n"
+        "for algo in ('ddpg', 'pr-mdp', 'trpo', 'rarl', 'epopt-traj'):\n"
+        "    TrainConfig.from_json(preset('cartpole', 'smoke', algo=algo).to_json())\n"
+        "print(' '.join(m for m in sys.modules if m.startswith('wr2l_jax.baselines.')))\n"
+    )
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    learners = {"ddpg", "action_robust", "trpo", "rarl", "epopt"}
+    assert not learners & {m.rsplit(".", 1)[1] for m in loaded}, loaded

@@ -17,11 +17,13 @@ import pytest
 
 from wr2l_jax import algorithm_table
 from wr2l_jax.algorithm_table import AlgorithmEntry
+from wr2l_jax.baselines.cvar import num_selected, worst_fraction
 from wr2l_jax.episodes import episode_returns
 from wr2l_jax.train.algorithms import Algorithm, Worlds
 from wr2l_jax.train.config import RandomizationConfig, TrainConfig, WR2LConfig, preset
-from wr2l_jax.train.randomization import num_selected, sample_systems, worst_fraction
+from wr2l_jax.train.randomization import sample_systems
 from wr2l_jax.train.run import restore_checkpoint, train_run, train_runs
+from wr2l_jax.train.state import iteration_keys
 from wr2l_jax.train.trainer import make_train
 
 CARTPOLE = preset("cartpole", "smoke", outer_iterations=6, chunk=1)
@@ -107,7 +109,7 @@ def test_wr2l_takes_the_return_at_phi0_and_on_the_probe_set_from_phase_ones_firs
     trainer = make_train(dataclasses.replace(CARTPOLE, outer_iterations=1, chunk=1))
     state = jax.jit(trainer.init)(jax.random.PRNGKey(1))
     _, metrics = jax.jit(trainer.outer_iteration)(state)
-    key = trainer.iteration_keys(state).nominal
+    key = iteration_keys(state).nominal
     # The policy before Phase II, at φ0, by the trainer's own (separate) rollout of it.
     np.testing.assert_allclose(metrics["return_nominal"], jax.jit(trainer.nominal_return)(state.ppo, key), rtol=1e-5)
     on_probes = jax.jit(jax.vmap(trainer.objective(state.ppo), in_axes=(0, None)))(state.probes, key)
@@ -295,7 +297,7 @@ def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
     trainer = make_train(config)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     key = jax.random.PRNGKey(7)
-    worlds = jax.jit(lambda s, k: trainer.algorithm.worlds(trainer, s, k))(state, key)
+    worlds = jax.jit(lambda s, k: trainer.algorithm.worlds(trainer.context, s, k))(state, key)
     # Each candidate scored on its own, through the task's own model and whole episodes, with the shared key.
     k_draw, k_score = jax.random.split(key)
     candidates = np.asarray(trainer.ppo.task.draw_many(k_draw, 8))
@@ -347,10 +349,10 @@ def test_runs_trained_together_equal_runs_trained_alone(cartpole_run, tmp_path):
         )
 
 
-def _shorter_pole(trainer, state, key):
+def _shorter_pole(context, state, key):
     x = jnp.full_like(state.x, -0.2)
     return Worlds(
-        model=trainer.model_at(x),
+        model=context.model_at(x),
         x=x,
         worst_return=jnp.asarray(jnp.nan),
         metrics={"adversary_env_steps": jnp.asarray(0, jnp.int32)},

@@ -6,10 +6,10 @@ import jax.numpy as jnp
 from wr2l_jax.train.algorithms import Algorithm, Worlds
 
 
-def _shorter(trainer, state, key):
+def _shorter(context, state, key):
     x = jnp.full_like(state.x, -0.1)  # normalised: φ0 · (1 - 0.1)
     return Worlds(
-        model=trainer.model_at(x),
+        model=context.model_at(x),
         x=x,
         worst_return=jnp.asarray(jnp.nan),
         metrics={"adversary_env_steps": jnp.asarray(0, jnp.int32)},

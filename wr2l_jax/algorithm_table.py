@@ -3,7 +3,8 @@
 Each row names an algorithm, says what it does in one line, which of ``wr2l train``'s own flags set its
 settings, and where its :class:`wr2l_jax.train.algorithms.Algorithm` (what it does between two Phase II phases,
 its learner, config type, per-task default and label) lives. This module imports nothing heavy, so ``--help`` and
-argument errors answer at once; :func:`wr2l_jax.train.algorithms.get` loads the ``Algorithm`` itself.
+argument errors answer at once; :func:`load` imports the ``Algorithm`` itself when it is first asked for (so
+``wr2l_jax.train.config`` reaches the algorithms through this table, not by importing them).
 
 A new algorithm is one module defining its ``Algorithm`` plus one row: ``register(AlgorithmEntry(...))``, or a
 line in :data:`ENTRIES` for a built-in one.
@@ -12,7 +13,9 @@ line in :data:`ENTRIES` for a built-in one.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 from collections.abc import Callable
+from typing import Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,3 +140,22 @@ def get(name: str) -> AlgorithmEntry:
     if name not in ENTRIES:
         raise ValueError(f"algo = {name!r}; allowed: {', '.join(ENTRIES)}")
     return ENTRIES[name]
+
+
+def resolve(ref: str) -> Any:
+    """The attribute ``"module:attribute"`` names, importing its module."""
+    module, _, attr = ref.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def load(name: str) -> Any:
+    """The :class:`~wr2l_jax.train.algorithms.Algorithm` of the row called ``name`` (imported on first use); a
+    ``ValueError`` naming the known ones for an unknown name."""
+    return resolve(get(name).ref)
+
+
+def learner_configs() -> dict[str, type]:
+    """The learner config types of every registered algorithm by class name (what a run's ``config.json``
+    names)."""
+    types = (load(name).learner_config for name in ENTRIES)
+    return {t.__name__: t for t in types if t is not None}

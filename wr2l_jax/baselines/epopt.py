@@ -23,7 +23,6 @@ the steps the method uses as well as in the steps it simulates.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import jax
@@ -31,6 +30,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from wr2l_jax.baselines.config import TrajectoryCVaRConfig
+from wr2l_jax.baselines.cvar import worst_fraction
 from wr2l_jax.envs.base import Task
 from wr2l_jax.ppo.config import PPOHyper
 from wr2l_jax.ppo.rollout import Transition
@@ -57,11 +57,6 @@ def warmup_iterations(config: TrajectoryCVaRConfig) -> int:
     return round(PUBLISHED_WARMUP_SHARE * config.static.num_iterations)
 
 
-def num_selected(fraction: float, candidates: int) -> int:
-    """How many of ``candidates`` the worst ``fraction`` is: ``ceil(fraction · candidates)``, at least 1."""
-    return max(1, math.ceil(fraction * candidates - 1e-9))
-
-
 def first_episodes(batch: Transition) -> jax.Array:
     """``[T, B]`` 1.0 on each world's first episode of the rollout (up to and including its first ``done``; the
     whole rollout where no episode ended)."""
@@ -76,8 +71,7 @@ def worst_trajectory_weights(batch: Transition, fraction: float) -> jax.Array:
     first-episode return is lowest, 0 elsewhere."""
     first = first_episodes(batch)
     returns = jnp.sum(batch.reward * first, axis=0)  # [B]
-    _, worst = jax.lax.top_k(-returns, num_selected(fraction, returns.shape[0]))
-    chosen = jnp.zeros_like(returns).at[worst].set(1.0)
+    chosen = jnp.zeros_like(returns).at[worst_fraction(returns, fraction)].set(1.0)
     return first * chosen[None, :]
 
 

@@ -157,7 +157,7 @@ def _training_programs(trainer: Trainer, state: TrainerState) -> dict[str, tuple
 
     model = trainer.nominal_model
     return {
-        "phase_one": (lambda s, k: trainer.phase_one(s, k, wr2l_survey(trainer, s)), (state, key)),
+        "phase_one": (lambda s, k: trainer.phase_one(s, k, wr2l_survey(trainer.context, s)), (state, key)),
         "gradient": (gradient, (state, key)),
         "ppo_run": (lambda p, m, k: trainer.ppo.run(p, m, k, cfg.ppo_iterations), (state.ppo, model, key)),
         "rollout": (trainer.ppo.collect, (state.ppo, model, key)),

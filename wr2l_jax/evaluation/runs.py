@@ -15,12 +15,12 @@ from typing import Any, NamedTuple
 import jax
 from jax.sharding import Mesh
 
+from wr2l_jax import algorithm_table
 from wr2l_jax.envs.base import Task
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
 from wr2l_jax.evaluation.systems import TestSystems
 from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO
-from wr2l_jax.train import algorithms
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.run import restore_checkpoint
 from wr2l_jax.train.trainer import make_train
@@ -63,7 +63,7 @@ def algo_label(config: TrainConfig) -> str:
 def algo_detail(config: TrainConfig, sep: str) -> str:
     """The setting that tells runs of one algorithm apart (its ``Algorithm.detail``), e.g. ``ε=0.01`` (WR²L),
     ``±0.5`` (DR), ``α=0.1`` (PR-/NR-MDP), ``F=5`` (RARL); ``sep`` joins it to the name; empty for the others."""
-    detail = algorithms.get(config.algo).detail
+    detail = algorithm_table.load(config.algo).detail
     return "" if detail is None else sep + detail(config)
 
 
@@ -120,7 +120,7 @@ def config_meta(path: str, c: TrainConfig) -> dict[str, Any]:
         "label": run_label(c),
         "algo": c.algo,
         "seed": c.seed,
-        "epsilon": c.wr2l.epsilon if algorithms.get(c.algo).uses_ball else None,
+        "epsilon": c.wr2l.epsilon if algorithm_table.load(c.algo).uses_ball else None,
         "params": c.params if isinstance(c.params, str) else list(c.params),
         "phi0": dict(c.phi0),
     }

@@ -1,15 +1,16 @@
 """What each algorithm does between two Phase II phases, behind one contract.
 
-Every algorithm is an :class:`Algorithm`: a ``worlds(trainer, state, key) -> Worlds`` function that chooses the
-systems the PPO worlds train under in the coming outer iteration (and what to report about them), a Phase II
-learner other than PPO where it has one, and its label. The trainer (:mod:`wr2l_jax.train.trainer`) does the rest
-the same way for all of them: the bucket, the PPO phase, the metrics, the budget. Its name, description and flags
-are its row of :mod:`wr2l_jax.algorithm_table`. A new baseline is one new module and one row::
+Every algorithm is an :class:`Algorithm`: a ``worlds(context, state, key) -> Worlds`` function that chooses the
+systems the learner's worlds train under in the coming outer iteration (and what to report about them), a Phase II
+learner other than PPO where it has one, and its label. ``context`` (:class:`Context`) is what of the run it may
+read; the trainer (:mod:`wr2l_jax.train.trainer`) does the rest the same way for all of them: the bucket, the
+learner's phase, the metrics, the budget. Its name, description and flags are its row of
+:mod:`wr2l_jax.algorithm_table`. A new baseline is one new module and one row::
 
     # my_package/plus10.py
-    def my_worlds(trainer, state, key):
+    def my_worlds(context, state, key):
         x = 0.1 * jnp.ones_like(state.x)                     # always train at +10 % of every parameter
-        return Worlds(model=trainer.model_at(x), x=x, worst_return=jnp.nan, metrics={})
+        return Worlds(model=context.model_at(x), x=x, worst_return=jnp.nan, metrics={})
 
     PLUS10 = Algorithm(my_worlds)
 
@@ -17,12 +18,14 @@ are its row of :mod:`wr2l_jax.algorithm_table`. A new baseline is one new module
     make_train(preset("cartpole", "smoke", algo="plus10"))
 
 or, without registering, ``make_train(config, algorithm=Algorithm(...))`` (``config.algo`` then only labels it).
+
+This module imports the learners' configurations and presets, not the learners: a :class:`TrainConfig` is built
+and checked without them, and :func:`lazy_learner` imports one when a trainer is made.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -30,25 +33,50 @@ import jax
 import jax.numpy as jnp
 
 from wr2l_jax import algorithm_table
-from wr2l_jax.adversary import Survey
-from wr2l_jax.baselines import (
+from wr2l_jax.adversary import AdversaryState, Objective, Survey
+from wr2l_jax.baselines import ppo_shapes, presets
+from wr2l_jax.baselines.config import (
     ActionRobustConfig,
     DDPGConfig,
     RARLConfig,
     TrajectoryCVaRConfig,
     TRPOConfig,
-    make_action_robust,
-    make_ddpg,
-    make_rarl,
-    make_trajectory_cvar,
-    make_trpo,
-    ppo_shapes,
-    presets,
 )
-from wr2l_jax.train.randomization import Systems, ball_axes, worst_fraction
+from wr2l_jax.baselines.cvar import worst_fraction
+from wr2l_jax.train.randomization import Systems, ball_axes
+from wr2l_jax.train.state import TrainerState, iteration_keys
 
 if TYPE_CHECKING:
-    from wr2l_jax.train.trainer import Trainer, TrainerState
+    from wr2l_jax.envs.base import Task
+    from wr2l_jax.train.config import TrainConfig
+
+
+class Context(NamedTuple):
+    """What an algorithm's ``worlds`` may use of the run (built by the trainer; nothing of it is traced state).
+
+    Attributes:
+      config: the run's configuration.
+      task: the reference task (``task.base_model``: the model every φ is written into).
+      learner_task: the task the learner's worlds run: ``task``, or for ``per_episode_systems`` a
+        :class:`~wr2l_jax.train.randomization.RandomizedTask` (``base_model``, ``draw_many``).
+      nominal_model: the model at φ0.
+      model_at: ``x [d] -> model`` at normalised parameters ``x``.
+      objective: ``learner state -> J(x [d], key, deterministic=False) -> []``, the policy's mean return at ``x``
+        over ``WR2LConfig.episodes`` fixed-length episodes.
+      phase_one: ``(state, key, survey) -> AdversaryState``: Phase I with the policy of ``state`` fixed.
+      adversary_steps_per_evaluation: env steps of one of Phase I's batched J evaluations.
+      eval_env_steps: env steps of one J evaluation (one point).
+    """
+
+    config: TrainConfig
+    task: Task
+    learner_task: Any
+    nominal_model: Any
+    model_at: Callable[[jax.Array], Any]
+    objective: Callable[[Any], Objective]
+    phase_one: Callable[[TrainerState, jax.Array, Survey | None], AdversaryState]
+    adversary_steps_per_evaluation: int
+    eval_env_steps: int
 
 
 class Worlds(NamedTuple):
@@ -74,7 +102,7 @@ class Algorithm:
     """What an algorithm does; its name, description and flags are its row of :mod:`wr2l_jax.algorithm_table`.
 
     Attributes:
-      worlds: ``(trainer, state, key) -> Worlds``, traced inside the outer iteration.
+      worlds: ``(context, state, key) -> Worlds``, traced inside the outer iteration.
       per_episode_systems: the PPO worlds draw their system at every episode start and keep it to its end
         (:class:`~wr2l_jax.train.randomization.RandomizedTask`); ``worlds`` then returns a ``Systems``.
       uses_ball: estimate H0 and the Wasserstein ball at init (Phase I needs them).
@@ -91,7 +119,7 @@ class Algorithm:
       detail: ``TrainConfig -> str``, the setting that tells its runs apart in labels (``ε=0.01``); None: none.
     """
 
-    worlds: Callable[[Trainer, TrainerState, jax.Array], Worlds]
+    worlds: Callable[[Context, TrainerState, jax.Array], Worlds]
     per_episode_systems: bool = False
     uses_ball: bool = False
     uses_probes: bool = False
@@ -102,20 +130,20 @@ class Algorithm:
     detail: Callable[[Any], str] | None = None
 
 
-def wr2l_survey(trainer: Trainer, state: TrainerState) -> Survey:
+def wr2l_survey(context: Context, state: TrainerState) -> Survey:
     """What WR²L's Phase I plays in its first batch beside its own points: the deterministic policy at φ0 (the
-    ``return_nominal`` metric, with the trainer's key for it), then the sampled policy at the ball's probe set
+    ``return_nominal`` metric, with the outer iteration's key for it), then the sampled policy at the ball's probe set
     (``state.probes``), so neither has a rollout of its own in the program."""
     probes = state.probes.shape[0]
     return Survey(
         points=jnp.concatenate([jnp.zeros_like(state.x)[None], state.probes]),
-        keys=jnp.stack([trainer.iteration_keys(state).nominal] * (probes + 1)),
+        keys=jnp.stack([iteration_keys(state).nominal] * (probes + 1)),
         deterministic=jnp.arange(probes + 1) == 0,
     )
 
 
-def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    adversary = trainer.phase_one(state, key, wr2l_survey(trainer, state))
+def _wr2l(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
+    adversary = context.phase_one(state, key, wr2l_survey(context, state))
     on_probes = adversary.survey[1:]
     metrics = {
         "return_nominal": adversary.survey[0],
@@ -124,9 +152,9 @@ def _wr2l(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
         "wasserstein_measured": adversary.measured,
         "adversary_grad_norm": adversary.grad_norm,
         "adversary_step": adversary.step_size,
-        "adversary_env_steps": adversary.evaluations * trainer.adversary_steps_per_evaluation,
+        "adversary_env_steps": adversary.evaluations * context.adversary_steps_per_evaluation,
     }
-    return Worlds(model=trainer.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective, metrics=metrics)
+    return Worlds(model=context.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective, metrics=metrics)
 
 
 def _at_reference() -> dict[str, jax.Array]:
@@ -134,36 +162,36 @@ def _at_reference() -> dict[str, jax.Array]:
     return {"wasserstein_measured": jnp.zeros(())}
 
 
-def _nominal(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    return Worlds(model=trainer.nominal_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference())
+def _nominal(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
+    return Worlds(model=context.nominal_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference())
 
 
-def _domain_randomization(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
+def _domain_randomization(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
     return Worlds(
-        model=trainer.ppo.task.base_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference()
+        model=context.learner_task.base_model, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference()
     )
 
 
-def _ball_randomization(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    base = trainer.ppo.task.base_model
+def _ball_randomization(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
+    base = context.learner_task.base_model
     systems = base.replace(axes=ball_axes(state.ball.hessian, state.epsilon))
     return Worlds(model=systems, x=state.x, worst_return=jnp.asarray(jnp.nan), metrics=_at_reference())
 
 
-def _epopt(trainer: Trainer, state: TrainerState, key: jax.Array) -> Worlds:
-    r = trainer.config.randomization
+def _epopt(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
+    r = context.config.randomization
     k_draw, k_score = jax.random.split(key)
-    candidates = trainer.ppo.task.draw_many(k_draw, r.candidates)
-    scores = jax.vmap(trainer.objective(state.ppo), in_axes=(0, None))(candidates, k_score)
+    candidates = context.learner_task.draw_many(k_draw, r.candidates)
+    scores = jax.vmap(context.objective(state.ppo), in_axes=(0, None))(candidates, k_score)
     worst = worst_fraction(scores, r.fraction)
     metrics = {
         **_at_reference(),
         "epopt_cvar": jnp.mean(scores[worst]),
         # The scoring episodes are simulation beside PPO's, counted where the adversary's are.
-        "adversary_env_steps": jnp.asarray(r.candidates * trainer.eval_env_steps, jnp.int32),
+        "adversary_env_steps": jnp.asarray(r.candidates * context.eval_env_steps, jnp.int32),
     }
     return Worlds(
-        model=Systems(base=trainer.task.base_model, pool=candidates[worst]),
+        model=Systems(base=context.task.base_model, pool=candidates[worst]),
         x=state.x,
         worst_return=jnp.min(scores),
         metrics=metrics,
@@ -182,6 +210,11 @@ def _wr2l_detail(config) -> str:
     return " ".join(words)
 
 
+def lazy_learner(ref: str) -> Callable[[Any, Any], Any]:
+    """``(learner config, task) -> learner`` of the factory ``"module:function"``, imported at its first call."""
+    return lambda config, task: algorithm_table.resolve(ref)(config, task)
+
+
 WR2L = Algorithm(_wr2l, uses_ball=True, uses_probes=True, detail=_wr2l_detail)
 PPO_AT_PHI0 = Algorithm(_nominal)
 DOMAIN_RANDOMIZATION = Algorithm(_domain_randomization, per_episode_systems=True, detail=_randomized)
@@ -194,42 +227,34 @@ EPOPT = Algorithm(
 EPOPT_TRAJECTORY = Algorithm(
     _domain_randomization,
     per_episode_systems=True,
-    learner=make_trajectory_cvar,
+    learner=lazy_learner("wr2l_jax.baselines.epopt:make_trajectory_cvar"),
     learner_config=TrajectoryCVaRConfig,
     default=presets.trajectory_cvar,
     on_ppo_shapes=ppo_shapes.whole_episodes,
     detail=lambda c: f"{_randomized(c)} worst {c.learner.fraction:g}",
 )
 TRPO = Algorithm(
-    _nominal, learner=make_trpo, learner_config=TRPOConfig, default=presets.trpo, on_ppo_shapes=ppo_shapes.trpo
+    _nominal,
+    learner=lazy_learner("wr2l_jax.baselines.trpo:make_trpo"),
+    learner_config=TRPOConfig,
+    default=presets.trpo,
+    on_ppo_shapes=ppo_shapes.trpo,
 )
 RARL = Algorithm(
     _nominal,
-    learner=make_rarl,
+    learner=lazy_learner("wr2l_jax.baselines.rarl:make_rarl"),
     learner_config=RARLConfig,
     default=presets.rarl,
     on_ppo_shapes=ppo_shapes.same_shapes,
     detail=lambda c: f"F={c.learner.adv_force:g}",
 )
-DDPG = Algorithm(_nominal, learner=make_ddpg, learner_config=DDPGConfig, default=presets.ddpg)
-_ALPHA = dict(detail=lambda c: f"α={float(c.learner.hyper.alpha):g}")
-PR_MDP = Algorithm(
-    _nominal, learner=make_action_robust, learner_config=ActionRobustConfig, default=presets.pr_mdp, **_ALPHA
+DDPG = Algorithm(
+    _nominal, learner=lazy_learner("wr2l_jax.baselines.ddpg:make_ddpg"), learner_config=DDPGConfig, default=presets.ddpg
 )
-NR_MDP = Algorithm(
-    _nominal, learner=make_action_robust, learner_config=ActionRobustConfig, default=presets.nr_mdp, **_ALPHA
+_ALPHA = dict(
+    learner=lazy_learner("wr2l_jax.baselines.action_robust:make_action_robust"),
+    learner_config=ActionRobustConfig,
+    detail=lambda c: f"α={float(c.learner.hyper.alpha):g}",
 )
-
-
-def get(name: str) -> Algorithm:
-    """The ``Algorithm`` of the row called ``name`` (imported on first use); a ``ValueError`` naming the known
-    ones for an unknown name."""
-    module, _, attr = algorithm_table.get(name).ref.partition(":")
-    return getattr(importlib.import_module(module), attr)
-
-
-def learner_configs() -> dict[str, type]:
-    """The learner config types of every registered algorithm by class name (what a run's ``config.json``
-    names)."""
-    types = (get(name).learner_config for name in algorithm_table.ENTRIES)
-    return {t.__name__: t for t in types if t is not None}
+PR_MDP = Algorithm(_nominal, default=presets.pr_mdp, **_ALPHA)
+NR_MDP = Algorithm(_nominal, default=presets.nr_mdp, **_ALPHA)

@@ -13,12 +13,11 @@ import typing
 from collections.abc import Mapping
 from typing import Any
 
-from wr2l_jax import config_paths, tasks
+from wr2l_jax import algorithm_table, config_paths, tasks
 from wr2l_jax.adversary import PERTURBATIONS
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOStatic
 from wr2l_jax.ppo.presets import default_config
-from wr2l_jax.train import algorithms
 from wr2l_jax.train.randomization import DISTRIBUTIONS
 from wr2l_jax.wasserstein import STATE_SCALES
 
@@ -206,7 +205,7 @@ class TrainConfig:
         _check(self.budget, "budget", lambda v: v in BUDGETS, ", ".join(BUDGETS))
         if self.env not in TASK_NAMES:
             raise ValueError(f"env = {self.env!r}; allowed: {', '.join(TASK_NAMES)}")
-        algorithm = algorithms.get(self.algo)  # raises for an unknown name, listing the table
+        algorithm = algorithm_table.load(self.algo)  # raises for an unknown name, listing the table
         wanted = algorithm.learner_config
         if wanted is not None and not isinstance(self.learner, wanted):
             raise ValueError(
@@ -264,7 +263,7 @@ class TrainConfig:
             wr2l=WR2LConfig(**wr2l),
             learner=None
             if learner is None
-            else _learner_from_json(algorithms.learner_configs()[learner.pop("type")], learner),
+            else _learner_from_json(algorithm_table.learner_configs()[learner.pop("type")], learner),
         )
 
     def override(self, changes: Mapping[str, Any]) -> TrainConfig:
@@ -293,7 +292,7 @@ def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
     """For a baseline with its own learner: its per-task default (on ``base``'s PPO shapes where it is built on
     PPO's), with as many iterations per outer iteration as spend (about) the same env steps as the PPO budget of
     ``base``."""
-    algorithm = algorithms.get(algo)
+    algorithm = algorithm_table.load(algo)
     if algorithm.learner_config is None:
         return {}
     learner = algorithm.default(tasks.get(base.env).presets_of)
@@ -359,7 +358,7 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
             ),
         )
     algo = overrides.get("algo", base.algo)
-    if "learner" not in overrides and algorithms.get(algo).learner_config is not None:
+    if "learner" not in overrides and algorithm_table.load(algo).learner_config is not None:
         staged = dataclasses.replace(
             base, **{k: v for k, v in overrides.items() if k not in ("algo", "ppo_iterations")}
         )

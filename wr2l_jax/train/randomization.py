@@ -30,7 +30,6 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from wr2l_jax.baselines.epopt import num_selected
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import Parameterization
@@ -73,12 +72,6 @@ def sample_in_ball(key: jax.Array, num: int, axes: jax.Array, low: jax.Array, hi
     # The largest fraction of x inside the box, per coordinate (1 where x is inside or 0).
     inside = jnp.where(x > high, high / x, jnp.where(x < low, low / x, 1.0))
     return x * jnp.min(inside, axis=1, keepdims=True)
-
-
-def worst_fraction(scores: jax.Array, fraction: float) -> jax.Array:
-    """``[k]`` indices of the ``k = num_selected(fraction, n)`` lowest of ``scores`` ``[n]``, worst first."""
-    _, worst = jax.lax.top_k(-scores, num_selected(fraction, scores.shape[0]))
-    return worst
 
 
 @struct.dataclass

@@ -25,13 +25,13 @@ sampling baselines' worlds draw a system per episode instead, so none of their e
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 from jax.sharding import Mesh
 
+from wr2l_jax import algorithm_table
 from wr2l_jax.adversary import (
     AdversaryConfig,
     AdversaryState,
@@ -48,10 +48,10 @@ from wr2l_jax.ppo.config import PPOHyper
 from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.ppo.train import PPO, make_ppo
 from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
-from wr2l_jax.train import algorithms
-from wr2l_jax.train.algorithms import Algorithm
+from wr2l_jax.train.algorithms import Algorithm, Context
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.randomization import RandomizedTask
+from wr2l_jax.train.state import TrainerState, iteration_keys
 from wr2l_jax.wasserstein import (
     Bucket,
     collect_bucket,
@@ -59,43 +59,6 @@ from wr2l_jax.wasserstein import (
     paired_wasserstein_objective,
     wasserstein_objective,
 )
-
-
-@struct.dataclass
-class TrainerState:
-    """Everything a run carries between outer iterations (a pytree of arrays: checkpointable, vmappable).
-
-    Attributes:
-      ppo: the Phase II learner's state (PPO's, or a baseline learner's: policy, optimiser, running worlds).
-      x: ``[d]`` the adversary's current worst case in normalised coordinates (0 is φ0).
-      ball: the Wasserstein ball (H0 at φ0, its inverse, physical bounds).
-      bucket: the (s, a) pairs W is measured on (collected once at φ0).
-      h0_floored: ``[]`` int32 eigenvalues of H0 raised to the positive-definite floor.
-      probes: ``[2d + 1, d]`` the ball's fixed probe set (:func:`~wr2l_jax.adversary.probe_set`: the center and
-        its semi-axis ends, held to the measured ball), where WR²L reports the return every outer iteration (the
-        reference alone for algorithms that report none: ``Algorithm.uses_probes``).
-      epsilon: ``[]`` radius ε (traced, so a sweep over ε is a ``vmap``).
-      outer: ``[]`` int32 outer iterations done.
-      key: the run's base key; outer iteration ``i`` uses ``fold_in(key, i)``.
-    """
-
-    ppo: PPOState
-    x: jax.Array
-    ball: WassersteinBall
-    bucket: Bucket
-    h0_floored: jax.Array
-    probes: jax.Array
-    epsilon: jax.Array
-    outer: jax.Array
-    key: jax.Array
-
-
-class IterationKeys(NamedTuple):
-    """One outer iteration's keys: the algorithm's choice of worlds, Phase II, the return at φ0."""
-
-    worlds: jax.Array
-    ppo: jax.Array
-    nominal: jax.Array
 
 
 @dataclasses.dataclass(frozen=True, eq=False)  # hashed by identity: jax.jit(trainer) caches on it
@@ -302,9 +265,20 @@ class Trainer:
         objective = self.objective(state.ppo)
         return phase_one(objective, state.ball, x0, key, adversary, wasserstein, constrain, survey)
 
-    def iteration_keys(self, state: TrainerState) -> IterationKeys:
-        """The keys of outer iteration ``state.outer``."""
-        return IterationKeys(*jax.random.split(jax.random.fold_in(state.key, state.outer), 3))
+    @property
+    def context(self) -> Context:
+        """What the algorithm's ``worlds`` may use of this trainer."""
+        return Context(
+            config=self.config,
+            task=self.task,
+            learner_task=self.ppo.task,
+            nominal_model=self.nominal_model,
+            model_at=self.model_at,
+            objective=self.objective,
+            phase_one=self.phase_one,
+            adversary_steps_per_evaluation=self.adversary_steps_per_evaluation,
+            eval_env_steps=self.eval_env_steps,
+        )
 
     def outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
         """The algorithm's choice of worlds (Phase I for WR²L) then Phase II; metrics are ``[]`` scalars of this
@@ -313,8 +287,8 @@ class Trainer:
             return self._outer_iteration(state)
 
     def _outer_iteration(self, state: TrainerState) -> tuple[TrainerState, dict]:
-        keys = self.iteration_keys(state)
-        worlds = self.algorithm.worlds(self, state, keys.worlds)
+        keys = iteration_keys(state)
+        worlds = self.algorithm.worlds(self.context, state, keys.worlds)
         extra = dict(worlds.metrics)
         # Before Phase II: the policy the algorithm's worlds were chosen against (WR²L evaluates it inside Phase I).
         nominal = extra.pop("return_nominal", None)
@@ -372,7 +346,7 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None, algorithm: Algorit
     points of every zero-order estimate are split over its devices.
     """
     check_divides(mesh, config.ppo.static.num_envs, "num_envs (PPO worlds)")
-    algorithm = algorithms.get(config.algo) if algorithm is None else algorithm
+    algorithm = algorithm_table.load(config.algo) if algorithm is None else algorithm
     task = config.task()
     parameterization = config.parameterization(task)
     coords = Coords.from_parameterization(parameterization, reference=parameterization.vector(dict(config.phi0)))
