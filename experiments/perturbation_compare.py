@@ -63,7 +63,7 @@ def compare_run(
             trainer.task,
             trainer.parameterization,
             trainer.coords,
-            trainer.ppo.act_fn(state.ppo, False),
+            trainer.learner.act_fn(state.learner, False),
             num_episodes=episodes,
             max_steps=wr2l.episode_steps,
         )

@@ -40,9 +40,9 @@ def measure(args: argparse.Namespace, devices: int) -> dict:
 
     systems = random_systems(trainer.task, args.systems, "2d", 0.5, 0, dict(config.phi0))
     evaluator = Evaluator(
-        trainer.task, systems.parameterization, deterministic_act(trainer.ppo), args.episodes, args.max_steps, mesh
+        trainer.task, systems.parameterization, deterministic_act(trainer.learner), args.episodes, args.max_steps, mesh
     )
-    run_eval = lambda: evaluator(state.ppo, systems.phis, systems.reference, jax.random.PRNGKey(1))  # noqa: E731
+    run_eval = lambda: evaluator(state.learner, systems.phis, systems.reference, jax.random.PRNGKey(1))  # noqa: E731
     eval_s, _ = median_seconds(run_eval, (), 1)
     eval_steps = (args.systems + 1) * args.episodes * args.max_steps  # φ0 rides along
     return {

@@ -43,9 +43,9 @@ def run(mesh) -> tuple[dict[str, np.ndarray], dict]:
         state, chunk_metrics = chunk(state)
         metrics.append(chunk_metrics)
     systems = sweep_systems(trainer.task, [Sweep("pole.length", 0.2, 3.0, 6)])
-    sampled = lambda ppo_state, obs, key: trainer.ppo.act_fn(ppo_state, deterministic=False)(obs, key)  # noqa: E731
+    sampled = lambda ppo_state, obs, key: trainer.learner.act_fn(ppo_state, deterministic=False)(obs, key)  # noqa: E731
     evaluator = Evaluator(trainer.task, systems.parameterization, sampled, EPISODES, MAX_STEPS, mesh)
-    result = evaluator(state.ppo, systems.phis, systems.reference, jax.random.PRNGKey(1))
+    result = evaluator(state.learner, systems.phis, systems.reference, jax.random.PRNGKey(1))
     leaves = {
         jax.tree_util.keystr(p): np.asarray(v)
         for p, v in jax.tree_util.tree_leaves_with_path({"state": state, "metrics": metrics})
@@ -53,15 +53,15 @@ def run(mesh) -> tuple[dict[str, np.ndarray], dict]:
     }
     leaves |= {"eval.returns": result.returns, "eval.nominal": result.nominal, "eval.lengths": result.lengths}
     layouts = {
-        "worlds": layout(state.ppo.rollout.env.obs),
-        "params": layout(jax.tree.leaves(state.ppo.params)[0]),
+        "worlds": layout(state.learner.rollout.env.obs),
+        "params": layout(jax.tree.leaves(state.learner.params)[0]),
         "x": layout(state.x),
     }
     if mesh is not None:
         with sharding.use_mesh(mesh):
             phis = sharding.shard_batch(jnp.asarray(np.repeat(systems.phis[:1], 4, axis=0)))
         layouts["eval_systems"] = layout(phis)
-        layouts["eval_chunk"] = layout(evaluator._chunk(state.ppo, phis, jax.random.PRNGKey(1)).returns)
+        layouts["eval_chunk"] = layout(evaluator._chunk(state.learner, phis, jax.random.PRNGKey(1)).returns)
     return leaves, layouts
 
 

@@ -53,7 +53,7 @@ def test_a_box_that_cuts_the_ball_bounds_the_draws_too():
 def test_a_randomized_task_over_the_ball_resets_inside_it_and_at_phi0_before_it_has_one():
     config = preset("cartpole", "smoke", algo="dr-ball")
     trainer = make_train(config)
-    task = trainer.ppo.task
+    task = trainer.learner.task
     assert isinstance(task, RandomizedTask) and task.over_ball
     keys = jax.random.split(jax.random.PRNGKey(2), 512)
     reset = jax.jit(jax.vmap(task.reset, in_axes=(None, 0)))
@@ -73,7 +73,7 @@ def test_the_trainer_trains_dr_ball_under_draws_from_its_own_ball():
     trainer = make_train(config)
     state = trainer.init(jax.random.PRNGKey(0))
     state, metrics = jax.jit(trainer.train_chunk)(state)
-    x = np.asarray(state.ppo.rollout.env.physics.x)  # [worlds, d]: each world's current episode's system
+    x = np.asarray(state.learner.rollout.env.physics.x)  # [worlds, d]: each world's current episode's system
     ball = state.ball
     model = np.array([float(ball.quadratic_distance(jnp.asarray(xi))) for xi in x])
     assert np.all(model <= float(state.epsilon) * (1 + 1e-4))

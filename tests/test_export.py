@@ -60,7 +60,7 @@ def test_exported_policy_acts_as_the_jax_policy(run, exported):
     expected = np.asarray(run.policy_fn()(jnp.asarray(obs), jax.random.PRNGKey(0)))
     np.testing.assert_allclose(policy(obs), expected, rtol=1e-5, atol=1e-6)
     assert np.any(np.abs(expected) == 1.0) and np.any(np.abs(expected) < 1.0)  # clipped and unclipped actions
-    np.testing.assert_allclose(policy.value(obs), run.ppo.value_fn(run.state)(obs), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(policy.value(obs), run.learner.value_fn(run.state)(obs), rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(policy(obs[0]), expected[0], rtol=1e-5, atol=1e-6)  # one observation
     meta = policy.meta
     assert meta["task"] == "cartpole" and meta["gym_id"] == "CartPole-v1" and meta["algo"] == "ppo"

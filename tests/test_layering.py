@@ -20,7 +20,7 @@ LAYERS = [
         "progress",
     },
     {"coords", "estimators"},
-    {"wasserstein", "episodes", "adversary", "ball_reach"},
+    {"wasserstein", "episodes", "adversary", "ball_reach", "learner"},
     {"ppo"},
     {"baselines"},
     {"train"},

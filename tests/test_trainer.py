@@ -77,7 +77,7 @@ def test_fused_train_equals_chunks_and_vmaps_over_epsilon():
     chunk = jax.jit(trainer.train_chunk)
     state, _ = chunk(state)
     state, _ = chunk(state)
-    chex.assert_trees_all_close(fused.ppo.params, state.ppo.params, rtol=1e-5, atol=1e-6)
+    chex.assert_trees_all_close(fused.learner.params, state.learner.params, rtol=1e-5, atol=1e-6)
     states, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(None, 0)))(
         jax.random.PRNGKey(0), np.array([0.0, 0.05], np.float32)
     )
@@ -111,8 +111,10 @@ def test_wr2l_takes_the_return_at_phi0_and_on_the_probe_set_from_phase_ones_firs
     _, metrics = jax.jit(trainer.outer_iteration)(state)
     key = iteration_keys(state).nominal
     # The policy before Phase II, at φ0, by the trainer's own (separate) rollout of it.
-    np.testing.assert_allclose(metrics["return_nominal"], jax.jit(trainer.nominal_return)(state.ppo, key), rtol=1e-5)
-    on_probes = jax.jit(jax.vmap(trainer.objective(state.ppo), in_axes=(0, None)))(state.probes, key)
+    np.testing.assert_allclose(
+        metrics["return_nominal"], jax.jit(trainer.nominal_return)(state.learner, key), rtol=1e-5
+    )
+    on_probes = jax.jit(jax.vmap(trainer.objective(state.learner), in_axes=(0, None)))(state.probes, key)
     np.testing.assert_allclose(metrics["return_probes_min"], np.min(on_probes), rtol=1e-5)
     assert int(metrics["probes_argmin"]) == int(np.argmin(on_probes))
     # The probe set: the center, then the semi-axis ends held to the measured ball.
@@ -161,7 +163,7 @@ def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path):
     assert summary["outer_iterations"] == 6
     trainer = make_train(CARTPOLE)
     resumed, uninterrupted = _final_state(out, trainer), _final_state(cartpole_run[0], trainer)
-    chex.assert_trees_all_equal(resumed.ppo.params, uninterrupted.ppo.params)
+    chex.assert_trees_all_equal(resumed.learner.params, uninterrupted.learner.params)
     np.testing.assert_array_equal(resumed.x, uninterrupted.x)
     with open(os.path.join(out, "metrics.jsonl")) as f:
         assert [json.loads(line)["outer"] for line in f] == list(range(1, 7))
@@ -208,7 +210,7 @@ def test_domain_randomisation_draws_a_system_per_episode_inside_its_box():
     trainer = make_train(
         preset("cartpole", "smoke", algo="dr", params="2d", randomization=RandomizationConfig(half_width=r))
     )
-    task, base = trainer.ppo.task, trainer.task
+    task, base = trainer.learner.task, trainer.task
     keys = jax.random.split(jax.random.PRNGKey(0), 64)
     states = jax.jit(jax.vmap(task.reset, in_axes=(None, 0)))(task.base_model, keys)
     xs = np.asarray(states.physics.x)
@@ -236,9 +238,9 @@ def test_a_dr_world_keeps_its_system_until_its_episode_ends():
     chunk = jax.jit(trainer.train_chunk)
     seen_continued = seen_new = 0
     for _ in range(config.outer_iterations):
-        before = state.ppo.rollout
+        before = state.learner.rollout
         state, metrics = chunk(state)
-        after = state.ppo.rollout
+        after = state.learner.rollout
         continued = np.asarray(after.episode_length) == np.asarray(before.episode_length) + 4
         x0, x1 = np.asarray(before.env.physics.x), np.asarray(after.env.physics.x)
         np.testing.assert_array_equal(x1[continued], x0[continued])
@@ -259,9 +261,9 @@ def test_domain_randomisation_on_an_mjx_task_trains_checkpoints_and_restores(tmp
     assert np.isfinite(summary["return_nominal"])
     assert summary["worst_case_phi"] == pytest.approx(summary["phi0"], rel=1e-5)
     state = _final_state(str(tmp_path / "pendulum"), make_train(config))
-    assert int(state.outer) == 1 and state.ppo.rollout.env.physics.physics.act.size == 0
+    assert int(state.outer) == 1 and state.learner.rollout.env.physics.physics.act.size == 0
     np.testing.assert_array_equal(state.x, 0.0)
-    xs = np.asarray(state.ppo.rollout.env.physics.x)
+    xs = np.asarray(state.learner.rollout.env.physics.x)
     assert xs.shape == (config.ppo.static.num_envs, 1) and np.ptp(xs[:, 0]) > 0
 
 
@@ -300,8 +302,8 @@ def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
     worlds = jax.jit(lambda s, k: trainer.algorithm.worlds(trainer.context, s, k))(state, key)
     # Each candidate scored on its own, through the task's own model and whole episodes, with the shared key.
     k_draw, k_score = jax.random.split(key)
-    candidates = np.asarray(trainer.ppo.task.draw_many(k_draw, 8))
-    act = trainer.ppo.act_fn(state.ppo, False)
+    candidates = np.asarray(trainer.learner.task.draw_many(k_draw, 8))
+    act = trainer.learner.act_fn(state.learner, False)
     wr2l = config.wr2l
     expected = [
         np.mean(
@@ -322,7 +324,7 @@ def test_epopt_scores_candidates_like_single_episodes_and_trains_on_the_worst():
     np.testing.assert_allclose(worlds.metrics["epopt_cvar"], np.mean(np.asarray(expected)[worst]), rtol=1e-5)
 
     state, metrics = jax.jit(trainer.train_chunk)(state)
-    assert int(state.ppo.env_steps) == 2 * config.env_steps_per_outer
+    assert int(state.learner.env_steps) == 2 * config.env_steps_per_outer
     np.testing.assert_array_equal(metrics["adversary_env_steps"], 8 * wr2l.episodes * wr2l.episode_steps)
     assert np.all(metrics["epopt_cvar"] >= metrics["return_worst"]) and np.isfinite(metrics["policy_loss"]).all()
 
@@ -337,7 +339,7 @@ def test_runs_trained_together_equal_runs_trained_alone(cartpole_run, tmp_path):
     trainer = make_train(CARTPOLE)
     for together, single in ((dirs[0], cartpole_run[0]), (dirs[1], str(tmp_path / "b-alone"))):
         a, b = _final_state(together, trainer), _final_state(single, trainer)
-        chex.assert_trees_all_close(a.ppo.params, b.ppo.params, rtol=1e-4, atol=1e-5)
+        chex.assert_trees_all_close(a.learner.params, b.learner.params, rtol=1e-4, atol=1e-5)
         np.testing.assert_allclose(a.x, b.x, rtol=1e-4, atol=1e-6)
     assert summaries[1]["worst_case_phi"] == pytest.approx(alone["worst_case_phi"], rel=1e-4)
     assert set(summaries[0]["ball_reach"]) == {"pole.length"}

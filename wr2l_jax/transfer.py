@@ -31,7 +31,7 @@ def run_policy(run: LoadedRun) -> NumpyPolicy:
         "max_steps": task.max_steps,
         "profile": task.profile if isinstance(task, MjxTask) else None,
     }
-    return numpy_policy(run.ppo, run.state, meta)
+    return numpy_policy(run.learner, run.state, meta)
 
 
 def mjx_episodes(task: Task, policy_fn: PolicyFn, model: Any, episodes: int, seed: int) -> Episodes:

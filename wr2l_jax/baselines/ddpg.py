@@ -1,5 +1,5 @@
-"""DDPG (Lillicrap et al. 2016) as pure functions of a typed state and an explicit model, mirroring
-:class:`wr2l_jax.ppo.train.PPO`::
+"""DDPG (Lillicrap et al. 2016) as pure functions of a typed state and an explicit model, a
+:class:`wr2l_jax.learner.Learner` as :class:`wr2l_jax.ppo.train.PPO` is::
 
     ddpg = make_ddpg(config, task)
     state = ddpg.init(key, model)                           # networks, targets, an empty buffer, worlds reset
@@ -35,7 +35,7 @@ from wr2l_jax.baselines.config import DDPGConfig, DDPGHyper, DDPGStatic
 from wr2l_jax.baselines.optim import descend
 from wr2l_jax.baselines.replay import Experience, ReplayBuffer
 from wr2l_jax.envs.base import Task
-from wr2l_jax.episodes import episode_returns
+from wr2l_jax.learner import Learner
 from wr2l_jax.ppo.networks import MLP
 from wr2l_jax.ppo.normalization import RunningStats, init_stats, update_stats
 from wr2l_jax.ppo.rollout import PolicyFn, PolicyStep, Rollout, RolloutState
@@ -141,8 +141,9 @@ def polyak(target: Any, online: Any, tau: jax.Array) -> Any:
 
 
 @dataclasses.dataclass(frozen=True)
-class DDPG:
-    """DDPG for one task and static configuration. Every method is pure and jittable; none closes over a model.
+class DDPG(Learner[DDPGState]):
+    """DDPG for one task and static configuration, a :class:`~wr2l_jax.learner.Learner` (its ``run`` and
+    ``evaluate`` are the contract's own). Every method is pure and jittable; none closes over a model.
 
     Attributes:
       config: static fields (closed over) and the default hyper-parameters.
@@ -337,23 +338,6 @@ class DDPG:
             "env_steps": state.env_steps,
             "stopped": state.stopped,
         }
-
-    def run(self, state: DDPGState, model: Any, key: jax.Array, num_iterations: int) -> tuple[DDPGState, dict]:
-        """``num_iterations`` (static) iterations under one model as a ``lax.scan``; metrics ``[num_iterations]``."""
-        return jax.lax.scan(lambda s, k: self.iteration(s, model, k), state, jax.random.split(key, num_iterations))
-
-    def evaluate(
-        self, state: DDPGState, model: Any, key: jax.Array, num_episodes: int, deterministic: bool = True
-    ) -> jax.Array:
-        """``[num_episodes]`` undiscounted returns of whole episodes of the actor under one ``model``."""
-        return episode_returns(
-            self.task,
-            model,
-            self.act_fn(state, deterministic),
-            key,
-            num_episodes=num_episodes,
-            max_steps=self.task.max_steps,
-        )
 
 
 def check_continuous(task: Task, algo: str) -> None:

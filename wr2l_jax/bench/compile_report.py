@@ -160,14 +160,18 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     test_set = "high" if "high" in wr2l.task.param_spec.sets else "1d"
     systems = random_systems(wr2l.task, 1000, test_set, 0.5, seed=0, phi0=wr2l.config.phi0)
     episodes = 20
-    evaluator = Evaluator(wr2l.task, systems.parameterization, deterministic_act(wr2l.ppo), episodes, 1000)
+    evaluator = Evaluator(wr2l.task, systems.parameterization, deterministic_act(wr2l.learner), episodes, 1000)
     chunk = chunk_size_for(len(systems) + 1, episodes)
     phis = jax.ShapeDtypeStruct((chunk, systems.parameterization.size), jax.numpy.result_type(float))
     return [
         ("init (bucket, H0, PPO state)", wr2l.init, (key,)),
         ("PPO chunk", ppo.train_chunk, (ppo_state,)),
         ("WR²L chunk", wr2l.train_chunk, (wr2l_state,)),
-        (f"evaluation chunk ({chunk} systems × {episodes} episodes)", evaluator._episodes, (wr2l_state.ppo, phis, key)),
+        (
+            f"evaluation chunk ({chunk} systems × {episodes} episodes)",
+            evaluator._episodes,
+            (wr2l_state.learner, phis, key),
+        ),
     ]
 
 

@@ -152,15 +152,15 @@ def _training_programs(trainer: Trainer, state: TrainerState) -> dict[str, tuple
 
     def gradient(s: TrainerState, k: jax.Array):
         k_grad, k_episode = jax.random.split(k)  # as adversary_step: one episode key for every perturbation
-        f = lambda x: trainer.objective(s.ppo)(x, k_episode)
+        f = lambda x: trainer.objective(s.learner)(x, k_episode)
         return smoothed_value_and_gradient(f, s.x, k_grad, sigma=wr2l.sigma, num_samples=wr2l.grad_samples)
 
     model = trainer.nominal_model
     return {
         "phase_one": (lambda s, k: trainer.phase_one(s, k, wr2l_survey(trainer.context, s)), (state, key)),
         "gradient": (gradient, (state, key)),
-        "ppo_run": (lambda p, m, k: trainer.ppo.run(p, m, k, cfg.ppo_iterations), (state.ppo, model, key)),
-        "rollout": (trainer.ppo.collect, (state.ppo, model, key)),
+        "ppo_run": (lambda p, m, k: trainer.learner.run(p, m, k, cfg.ppo_iterations), (state.learner, model, key)),
+        "rollout": (trainer.learner.collect, (state.learner, model, key)),
         "h0_estimate": (lambda k: trainer.estimate_ball(trainer.collect_bucket(k), k), (key,)),
     }
 
@@ -254,7 +254,7 @@ def _evaluation(cfg: BenchConfig, trainer: Trainer) -> _Evaluation:
     """Random test systems around φ0 (±50%, as Fig. 5) over :func:`_test_set` and their evaluator."""
     systems = random_systems(trainer.task, cfg.eval_systems, _test_set(trainer.task), 0.5, seed=0, phi0=cfg.train.phi0)
     evaluator = Evaluator(
-        trainer.task, systems.parameterization, deterministic_act(trainer.ppo), cfg.eval_episodes, cfg.eval_steps
+        trainer.task, systems.parameterization, deterministic_act(trainer.learner), cfg.eval_episodes, cfg.eval_steps
     )
     return _Evaluation(evaluator, systems, chunk_size_for(len(systems) + 1, cfg.eval_episodes))
 
@@ -329,7 +329,7 @@ def _cpu_result(cfg: BenchConfig, trainer: Trainer, state: TrainerState) -> dict
     space = gymnasium.make(gym_id).action_space
     # The box of the Gymnasium env it drives (cartpole's network drives InvertedPendulum-v5 here).
     policy = dataclasses.replace(
-        numpy_policy(trainer.ppo, state.ppo),
+        numpy_policy(trainer.learner, state.learner),
         action_low=space.low.astype(np.float32),
         action_high=space.high.astype(np.float32),
     )
@@ -444,7 +444,7 @@ def run_bench(cfg: BenchConfig, command: str = "", on_part=None) -> dict:
     _log(f"training {training['env_steps_per_s']:,.0f} env-steps/s")
     part(training=training)
 
-    first_chunk_s, eval_s, eval_out = _time_evaluation(ev, state.ppo)
+    first_chunk_s, eval_s, eval_out = _time_evaluation(ev, state.learner)
     eval_ceiling = _ceiling(raw, cfg.env, ev.chunk_worlds, per_world_phi=True)
     evaluation = {
         **_evaluation_result(cfg, ev, eval_s, eval_out, eval_ceiling),

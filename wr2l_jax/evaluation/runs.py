@@ -1,7 +1,7 @@
 """A trained policy read back from a run directory of ``wr2l train`` (config.json + latest checkpoint).
 
 Runs whose PPO architecture matches share one :class:`~wr2l_jax.evaluation.core.Evaluator`: the policy is
-``(act, params)`` with the restored PPO state as ``params``, so seeds and algorithms compile once.
+``(act, params)`` with the restored learner state as ``params``, so seeds and algorithms compile once.
 """
 
 from __future__ import annotations
@@ -19,8 +19,7 @@ from wr2l_jax import algorithm_table
 from wr2l_jax.envs.base import Task
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, summarize
 from wr2l_jax.evaluation.systems import TestSystems
-from wr2l_jax.ppo.state import PPOState
-from wr2l_jax.ppo.train import PPO
+from wr2l_jax.learner import Learner
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.run import restore_checkpoint
 from wr2l_jax.train.trainer import make_train
@@ -28,16 +27,16 @@ from wr2l_jax.train.trainer import make_train
 
 @dataclasses.dataclass(frozen=True)
 class LoadedRun:
-    """One run: its config, task, PPO (networks), restored PPO state and a label for plots (``algo ε seed``).
+    """One run: its config, task, learner (networks), restored learner state and a label for plots (``algo ε seed``).
 
-    ``task`` is the plain task test systems are written into; ``ppo.task`` may be the training-time wrapper that
+    ``task`` is the plain task test systems are written into; ``learner.task`` may be the training-time wrapper that
     draws a system per episode (DR, EPOpt)."""
 
     path: str
     config: TrainConfig
     task: Task
-    ppo: PPO
-    state: PPOState
+    learner: Learner
+    state: Any
     label: str
 
     @property
@@ -47,12 +46,12 @@ class LoadedRun:
 
     def policy_fn(self):
         """Deterministic ``(obs [obs_size], key) -> action``: the mode of the policy."""
-        return self.ppo.act_fn(self.state, deterministic=True)
+        return self.learner.act_fn(self.state, deterministic=True)
 
 
-def deterministic_act(ppo: PPO):
-    """``(ppo_state, obs, key) -> action``: the policy's mode, with the state as an argument (see module doc)."""
-    return lambda state, obs, key: ppo.act_fn(state, deterministic=True)(obs, key)
+def deterministic_act(learner: Learner):
+    """``(learner_state, obs, key) -> action``: the policy's mode, with the state as an argument (see module doc)."""
+    return lambda state, obs, key: learner.act_fn(state, deterministic=True)(obs, key)
 
 
 def algo_label(config: TrainConfig) -> str:
@@ -72,7 +71,7 @@ def run_label(config: TrainConfig) -> str:
 
 
 def load_run(path: str) -> LoadedRun:
-    """Read ``config.json`` and restore the latest checkpoint's PPO state from the run directory ``path``."""
+    """Read ``config.json`` and restore the latest checkpoint's learner state from the run directory ``path``."""
     config_path = os.path.join(path, "config.json")
     if not os.path.exists(config_path):
         raise ValueError(f"{path} is not a run directory: no config.json (make one with `wr2l train --out DIR`)")
@@ -83,7 +82,12 @@ def load_run(path: str) -> LoadedRun:
     template = jax.eval_shape(trainer.init, jax.random.PRNGKey(0))
     state: Any = restore_checkpoint(path, template)
     return LoadedRun(
-        path=path, config=config, task=trainer.task, ppo=trainer.ppo, state=state.ppo, label=run_label(config)
+        path=path,
+        config=config,
+        task=trainer.task,
+        learner=trainer.learner,
+        state=state.learner,
+        label=run_label(config),
     )
 
 
@@ -153,10 +157,15 @@ def evaluate_runs(
     out = []
     for i, run in enumerate(runs):
         systems = build(run.task, run.phi0)
-        cache_key = (run.config.profile, type(run.ppo).__name__, run.ppo.config.static, systems.parameterization.names)
+        cache_key = (
+            run.config.profile,
+            type(run.learner).__name__,
+            run.learner.config.static,
+            systems.parameterization.names,
+        )
         if cache_key not in evaluators:
             evaluators[cache_key] = Evaluator(
-                run.task, systems.parameterization, deterministic_act(run.ppo), episodes, max_steps, mesh
+                run.task, systems.parameterization, deterministic_act(run.learner), episodes, max_steps, mesh
             )
         result = evaluators[cache_key](
             run.state, systems.phis, systems.reference, key, chunk_size=chunk_size, progress=progress, desc=run.label

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from wr2l_jax.envs.base import Task
-from wr2l_jax.episodes import episode_returns
+from wr2l_jax.learner import Learner
 from wr2l_jax.ppo.config import PPOConfig, PPOHyper
 from wr2l_jax.ppo.networks import ActorCritic, make_actor_critic
 from wr2l_jax.ppo.normalization import init_stats, update_stats
@@ -30,8 +30,9 @@ from wr2l_jax.ppo.update import UpdateFn, make_ppo_update
 
 
 @dataclasses.dataclass(frozen=True)
-class PPO:
-    """PPO for one task and static configuration. Every method is pure and jittable; none closes over a model.
+class PPO(Learner[PPOState]):
+    """PPO for one task and static configuration, a :class:`~wr2l_jax.learner.Learner` (its ``run`` and
+    ``evaluate`` are the contract's own). Every method is pure and jittable; none closes over a model.
 
     Attributes:
       config: static fields (closed over) and the default hyper-parameters.
@@ -142,29 +143,6 @@ class PPO:
             return state, {**metrics, **kept, "stopped": state.stopped}
 
         return jax.lax.cond(state.stopped, frozen, lambda s: self._active_iteration(s, model, key), state)
-
-    def run(self, state: PPOState, model: Any, key: jax.Array, num_iterations: int) -> tuple[PPOState, dict]:
-        """``num_iterations`` (static) iterations under one model as a ``lax.scan``: a chunk for a host loop.
-
-        Returns the final state and metrics stacked to ``[num_iterations]``.
-        """
-        step = lambda s, k: self.iteration(s, model, k)
-        return jax.lax.scan(step, state, jax.random.split(key, num_iterations))
-
-    def evaluate(
-        self, state: PPOState, model: Any, key: jax.Array, num_episodes: int, deterministic: bool = True
-    ) -> jax.Array:
-        """``[num_episodes]`` undiscounted returns of whole episodes (at most ``task.max_steps`` steps) of the
-        current policy under one ``model``; :func:`wr2l_jax.episodes.episode_returns`. Many models at once:
-        :mod:`wr2l_jax.evaluation`."""
-        return episode_returns(
-            self.task,
-            model,
-            self.act_fn(state, deterministic),
-            key,
-            num_episodes=num_episodes,
-            max_steps=self.task.max_steps,
-        )
 
 
 def make_ppo(config: PPOConfig, task: Task, model_axes: Any = None) -> PPO:

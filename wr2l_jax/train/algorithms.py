@@ -43,11 +43,12 @@ from wr2l_jax.baselines.config import (
     TRPOConfig,
 )
 from wr2l_jax.baselines.cvar import worst_fraction
+from wr2l_jax.envs.base import Task
+from wr2l_jax.learner import Learner
 from wr2l_jax.train.randomization import Systems, ball_axes
 from wr2l_jax.train.state import TrainerState, iteration_keys
 
 if TYPE_CHECKING:
-    from wr2l_jax.envs.base import Task
     from wr2l_jax.train.config import TrainConfig
 
 
@@ -108,9 +109,8 @@ class Algorithm:
       uses_ball: estimate H0 and the Wasserstein ball at init (Phase I needs them).
       uses_probes: hold the ball's probe set to the measured W at init (``TrainerState.probes``), for an algorithm
         that reports the return on it (WR²L's ``return_probes_min``); the others skip that bucket simulation.
-      learner: ``(TrainConfig.learner, task) -> learner`` for a Phase II learner other than PPO (the PPO contract:
-        ``init``, ``run``, ``act_fn``, ``evaluate``, ``task``, ``config``); None trains PPO from
-        ``TrainConfig.ppo``.
+      learner: ``(TrainConfig.learner, task) -> Learner`` (:class:`wr2l_jax.learner.Learner`) for a Phase II
+        learner other than PPO; None trains PPO from ``TrainConfig.ppo``.
       learner_config: the type ``TrainConfig.learner`` must have with ``learner`` (None otherwise).
       default: ``task name -> learner config``, its per-task default (with ``learner``).
       on_ppo_shapes: ``(learner config, PPOConfig, budget) -> learner config`` for a learner built on PPO's
@@ -123,7 +123,7 @@ class Algorithm:
     per_episode_systems: bool = False
     uses_ball: bool = False
     uses_probes: bool = False
-    learner: Callable[[Any, Any], Any] | None = None
+    learner: Callable[[Any, Task], Learner] | None = None
     learner_config: type | None = None
     default: Callable[[str], Any] | None = None
     on_ppo_shapes: Callable[[Any, Any, int], Any] | None = None
@@ -182,7 +182,7 @@ def _epopt(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
     r = context.config.randomization
     k_draw, k_score = jax.random.split(key)
     candidates = context.learner_task.draw_many(k_draw, r.candidates)
-    scores = jax.vmap(context.objective(state.ppo), in_axes=(0, None))(candidates, k_score)
+    scores = jax.vmap(context.objective(state.learner), in_axes=(0, None))(candidates, k_score)
     worst = worst_fraction(scores, r.fraction)
     metrics = {
         **_at_reference(),
@@ -210,7 +210,7 @@ def _wr2l_detail(config) -> str:
     return " ".join(words)
 
 
-def lazy_learner(ref: str) -> Callable[[Any, Any], Any]:
+def lazy_learner(ref: str) -> Callable[[Any, Task], Learner]:
     """``(learner config, task) -> learner`` of the factory ``"module:function"``, imported at its first call."""
     return lambda config, task: algorithm_table.resolve(ref)(config, task)
 

@@ -2,7 +2,7 @@
 
 Every outer iteration simulates env steps for up to four purposes:
 
-- ``learning``: Phase II, the learner's rollouts (``state.ppo.env_steps``; RARL's counts both agents', EPOpt's
+- ``learning``: Phase II, the learner's rollouts (``state.learner.env_steps``; RARL's counts both agents', EPOpt's
   trajectory variant every step of its whole-episode rollouts, of which it ranks only the first episodes:
   ``learning_used``, a part of ``learning``).
 - ``phase_one``: WR²L's adversary, its batched return evaluations (``adversary_env_steps``: the survey pass with
@@ -126,8 +126,10 @@ def final_steps(trainer: Trainer, state: Any, rows: Sequence[Mapping[str, Any]])
     """:func:`simulated_steps` of a run's final TrainerState ``state`` and its metric rows (one per outer
     iteration done)."""
     adversary = sum(r.get("adversary_env_steps", 0) for r in rows)
-    used = getattr(state.ppo, "used_steps", None)  # only EPOpt's trajectory variant counts them
-    return simulated_steps(trainer, state.ppo.env_steps, state.outer, adversary, None if used is None else int(used))
+    used = getattr(state.learner, "used_steps", None)  # only EPOpt's trajectory variant counts them
+    return simulated_steps(
+        trainer, state.learner.env_steps, state.outer, adversary, None if used is None else int(used)
+    )
 
 
 def budget_summary(trainer: Trainer) -> dict[str, Any]:

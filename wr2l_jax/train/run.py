@@ -151,7 +151,7 @@ def _check_finite(state: TrainerState, rows: list[dict]) -> None:
         for k in ("entropy", "policy_loss", "value_loss"):
             if np.any(np.isinf(row[k])):
                 raise NonFiniteError(f"outer iteration {row['outer']}: {k} = {row[k]} is not finite")
-    for path, leaf in jax.tree_util.tree_leaves_with_path(state.ppo.params):
+    for path, leaf in jax.tree_util.tree_leaves_with_path(state.learner.params):
         if not np.all(np.isfinite(np.asarray(leaf))):
             raise NonFiniteError(f"policy parameter {jax.tree_util.keystr(path)} is not finite")
 
@@ -518,7 +518,7 @@ def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, w
         "phi0": dict(zip(trainer.parameterization.names, np.asarray(trainer.coords.reference).tolist(), strict=True)),
         "wasserstein_model": last.get("wasserstein_model"),
         "wasserstein_measured": last.get("wasserstein_measured"),
-        "env_steps": int(state.ppo.env_steps),
+        "env_steps": int(state.learner.env_steps),
         "simulated_steps": final_steps(trainer, state, rows),
         "budget": budget_summary(trainer),
         "wall_clock_train_s": wall_train,

@@ -4,13 +4,12 @@ the trainer)."""
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 from flax import struct
 
 from wr2l_jax.adversary import WassersteinBall
-from wr2l_jax.ppo.state import PPOState
 from wr2l_jax.wasserstein import Bucket
 
 
@@ -19,7 +18,8 @@ class TrainerState:
     """Everything a run carries between outer iterations (a pytree of arrays: checkpointable, vmappable).
 
     Attributes:
-      ppo: the Phase II learner's state (PPO's, or a baseline learner's: policy, optimiser, running worlds).
+      learner: the Phase II learner's state (:class:`~wr2l_jax.ppo.state.PPOState`, or a baseline learner's own:
+        policy, optimiser, running worlds).
       x: ``[d]`` the adversary's current worst case in normalised coordinates (0 is φ0).
       ball: the Wasserstein ball (H0 at φ0, its inverse, physical bounds).
       bucket: the (s, a) pairs W is measured on (collected once at φ0).
@@ -32,7 +32,7 @@ class TrainerState:
       key: the run's base key; outer iteration ``i`` uses ``fold_in(key, i)``.
     """
 
-    ppo: PPOState
+    learner: Any
     x: jax.Array
     ball: WassersteinBall
     bucket: Bucket
@@ -44,10 +44,10 @@ class TrainerState:
 
 
 class IterationKeys(NamedTuple):
-    """One outer iteration's keys: the algorithm's choice of worlds, Phase II, the return at φ0."""
+    """One outer iteration's keys: the algorithm's choice of worlds, Phase II (the learner), the return at φ0."""
 
     worlds: jax.Array
-    ppo: jax.Array
+    learner: jax.Array
     nominal: jax.Array
 
 

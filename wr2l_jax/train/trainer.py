@@ -44,9 +44,9 @@ from wr2l_jax.adversary import (
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite, smoothed_hessian
+from wr2l_jax.learner import Learner
 from wr2l_jax.ppo.config import PPOHyper
-from wr2l_jax.ppo.state import PPOState
-from wr2l_jax.ppo.train import PPO, make_ppo
+from wr2l_jax.ppo.train import make_ppo
 from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
 from wr2l_jax.train.algorithms import Algorithm, Context
 from wr2l_jax.train.config import TrainConfig
@@ -72,7 +72,7 @@ class Trainer:
     config: TrainConfig
     task: Any
     coords: Coords
-    ppo: PPO  # the Phase II learner: PPO, or a baseline's learner with PPO's contract
+    learner: Learner  # the Phase II learner: PPO, or a baseline's
     parameterization: Any
     algorithm: Algorithm
     mesh: Mesh | None = None
@@ -151,15 +151,15 @@ class Trainer:
         optimiser, φ, the ball) replicated. In traced code a constraint, on concrete arrays (a restored
         checkpoint) a transfer; without a mesh, ``state`` itself."""
         with use_mesh(self.mesh):
-            rollout = shard_batch(state.ppo.rollout)
-            rest = replicate(state.replace(ppo=state.ppo.replace(rollout=None)))
-        return rest.replace(ppo=rest.ppo.replace(rollout=rollout))
+            rollout = shard_batch(state.learner.rollout)
+            rest = replicate(state.replace(learner=state.learner.replace(rollout=None)))
+        return rest.replace(learner=rest.learner.replace(rollout=rollout))
 
     def init(
         self, key: jax.Array, epsilon: jax.Array | float | None = None, hyper: PPOHyper | None = None
     ) -> TrainerState:
-        """A fresh run: bucket, ball (H0 for algorithms that use it), PPO state (``hyper`` overrides the config's
-        traced PPO hyper-parameters), ``epsilon`` overriding ``config.wr2l.epsilon``."""
+        """A fresh run: bucket, ball (H0 for algorithms that use it), learner state (``hyper`` overrides the
+        config's traced learner hyper-parameters), ``epsilon`` overriding ``config.wr2l.epsilon``."""
         with use_mesh(self.mesh):
             return self.place(self._init(key, epsilon, hyper))
 
@@ -187,7 +187,7 @@ class Trainer:
         return tuple(jax.random.split(key, 3))
 
     def _init(self, key: jax.Array, epsilon, hyper: PPOHyper | None) -> TrainerState:
-        k_ball, k_ppo, k_run = self.init_keys(key)
+        k_ball, k_learner, k_run = self.init_keys(key)
         ball, bucket, floored = self.initial_ball(k_ball)
         d = self.parameterization.size
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
@@ -195,9 +195,9 @@ class Trainer:
         if self.algorithm.uses_probes:
             measured = self.wasserstein(bucket) if self.config.wr2l.constraint == "measured" else None
             probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured)
-        initial = self.ppo.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
+        initial = self.learner.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
         return TrainerState(
-            ppo=self.ppo.init(k_ppo, initial, hyper),
+            learner=self.learner.init(k_learner, initial, hyper),
             x=jnp.zeros(d),
             ball=ball,
             bucket=bucket,
@@ -208,7 +208,7 @@ class Trainer:
             key=k_run,
         )
 
-    def objective(self, ppo_state: PPOState):
+    def objective(self, learner_state: Any):
         """``J(x, key, deterministic=False) -> []``: the current policy's mean return at normalised ``x``, a sample
         of the policy at each step (its mode where ``deterministic``, which may be traced)."""
         cfg = self.config.wr2l
@@ -220,7 +220,7 @@ class Trainer:
                 self.task,
                 self.parameterization,
                 self.coords,
-                self.ppo.act_fn(ppo_state, deterministic),
+                self.learner.act_fn(learner_state, deterministic),
                 num_episodes=cfg.episodes,
                 max_steps=cfg.episode_steps,
                 stop_early=False,
@@ -228,7 +228,7 @@ class Trainer:
 
         return objective
 
-    def nominal_return(self, ppo_state: PPOState, key: jax.Array) -> jax.Array:
+    def nominal_return(self, learner_state: Any, key: jax.Array) -> jax.Array:
         """``[]`` the deterministic policy's mean return at φ0 over ``episodes`` fixed-length episodes (the
         ``return_nominal`` metric, taken before the outer iteration's Phase II; ``eval_env_steps`` steps)."""
         cfg = self.config.wr2l
@@ -236,7 +236,7 @@ class Trainer:
             episode_returns(
                 self.task,
                 self.nominal_model,
-                self.ppo.act_fn(ppo_state, True),
+                self.learner.act_fn(learner_state, True),
                 key,
                 num_episodes=cfg.episodes,
                 max_steps=cfg.episode_steps,
@@ -262,7 +262,7 @@ class Trainer:
         constrain = cfg.constraint == "measured"
         wasserstein = self.wasserstein(state.bucket)
         x0 = state.x if cfg.start == "last" else jnp.zeros_like(state.x)
-        objective = self.objective(state.ppo)
+        objective = self.objective(state.learner)
         return phase_one(objective, state.ball, x0, key, adversary, wasserstein, constrain, survey)
 
     @property
@@ -271,7 +271,7 @@ class Trainer:
         return Context(
             config=self.config,
             task=self.task,
-            learner_task=self.ppo.task,
+            learner_task=self.learner.task,
             nominal_model=self.nominal_model,
             model_at=self.model_at,
             objective=self.objective,
@@ -293,9 +293,11 @@ class Trainer:
         # Before Phase II: the policy the algorithm's worlds were chosen against (WR²L evaluates it inside Phase I).
         nominal = extra.pop("return_nominal", None)
         if nominal is None:
-            nominal = self.nominal_return(state.ppo, keys.nominal)
-        ppo_state, ppo_metrics = self.ppo.run(state.ppo, worlds.model, keys.ppo, self.config.ppo_iterations)
-        last = jax.tree.map(lambda v: v[-1], ppo_metrics)
+            nominal = self.nominal_return(state.learner, keys.nominal)
+        learner_state, learner_metrics = self.learner.run(
+            state.learner, worlds.model, keys.learner, self.config.ppo_iterations
+        )
+        last = jax.tree.map(lambda v: v[-1], learner_metrics)
         measured = extra.get("wasserstein_measured")
         if measured is None:
             measured = self.wasserstein(state.bucket)(worlds.x)
@@ -310,15 +312,15 @@ class Trainer:
             "phi_distance": jnp.linalg.norm(worlds.x),
             "phi": self.coords.to_physical(worlds.x),
             "entropy": last["entropy"],
-            "episode_return": jnp.nanmean(ppo_metrics["episode_return"]),
+            "episode_return": jnp.nanmean(learner_metrics["episode_return"]),
             "policy_loss": last["policy_loss"],
             "value_loss": last["value_loss"],
-            "env_steps": ppo_state.env_steps,
-            "stopped": ppo_state.stopped,
+            "env_steps": learner_state.env_steps,
+            "stopped": learner_state.stopped,
             **extra,
         }
         # Pinned so the scan carry (and a chunk's output) keeps the layout ``place`` gave its input.
-        return self.place(state.replace(ppo=ppo_state, x=worlds.x, outer=state.outer + 1)), metrics
+        return self.place(state.replace(learner=learner_state, x=worlds.x, outer=state.outer + 1)), metrics
 
     def train_chunk(self, state: TrainerState) -> tuple[TrainerState, dict]:
         """``config.chunk`` outer iterations as a ``lax.scan``; metrics stacked to ``[chunk]``."""
@@ -361,7 +363,7 @@ def make_train(config: TrainConfig, mesh: Mesh | None = None, algorithm: Algorit
         config=config,
         task=task,
         coords=coords,
-        ppo=learner,
+        learner=learner,
         parameterization=parameterization,
         algorithm=algorithm,
         mesh=mesh,
