@@ -128,7 +128,7 @@ def test_ball_perturbation_maps_the_sphere_onto_the_ellipsoid_and_recovers_the_g
     slope = jnp.array([1.0, -2.0, 0.5])
     f = lambda x: slope @ x + 3.0  # linear: the antithetic estimate is exact in any metric
     for perturbation in ("isotropic", "ball"):
-        config = AdversaryConfig(epsilon=EPSILON, sigma=0.3, num_samples=64, perturbation=perturbation)
+        config = AdversaryConfig(epsilon=EPSILON, sigma=0.3, grad_samples=64, perturbation=perturbation)
         grad = return_gradient(f, jnp.array([0.01, 0.0, -0.02]), jax.random.PRNGKey(1), ball, config)
         # Exact up to the sample average of u uᵀ, which is not I at 32 pairs: compare through that average.
         assert float(jnp.dot(grad, slope) / (jnp.linalg.norm(grad) * jnp.linalg.norm(slope))) > 0.8, perturbation
@@ -154,7 +154,7 @@ def run_steps(objective, ball, key, config, *, num_steps):
 
 def test_every_phase_one_iterate_stays_in_the_ball_and_the_box():
     ball = ball_for(H0, low=-0.08, high=0.3)
-    config = AdversaryConfig(epsilon=EPSILON, sigma=0.05, num_samples=16)
+    config = AdversaryConfig(epsilon=EPSILON, sigma=0.05, grad_samples=16)
     states = run_steps(sampled_toy_objective, ball, jax.random.PRNGKey(0), config, num_steps=12)
     quad = jax.vmap(ball.quadratic_distance)(states.x)
     np.testing.assert_allclose(quad, states.wasserstein, rtol=1e-5)
@@ -177,7 +177,7 @@ def test_phase_one_converges_to_the_known_minimiser_on_the_ellipsoid():
     a = np.array([0.6, -0.4, 0.5])
     expected = ellipsoid_projection(a, np.asarray(H0, np.float64), EPSILON)
     objective = lambda x, key: 0.5 * jnp.sum((x - jnp.asarray(a, jnp.float32)) ** 2)
-    config = AdversaryConfig(epsilon=EPSILON, sigma=0.05, num_samples=256, max_iterations=40)
+    config = AdversaryConfig(epsilon=EPSILON, sigma=0.05, grad_samples=256, adversary_iterations=40)
     state = jax.jit(phase_one, static_argnums=0)(objective, ball_for(H0), jnp.zeros(3), jax.random.PRNGKey(1), config)
     assert int(state.iteration) == 40
     np.testing.assert_allclose(state.x, expected, atol=0.01 * np.linalg.norm(expected))
@@ -189,7 +189,7 @@ def test_phase_one_vmaps_over_epsilon():
     objective = lambda x, key: jnp.array([1.0, -1.0, 0.5]) @ x
 
     def solve(epsilon):
-        config = AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=3)
+        config = AdversaryConfig(epsilon=epsilon, grad_samples=8, adversary_iterations=3)
         return phase_one(objective, ball_for(H0), jnp.zeros(3), jax.random.PRNGKey(2), config)
 
     states = jax.jit(jax.vmap(solve))(epsilons)
@@ -208,7 +208,7 @@ def test_degenerate_cases_are_finite():
     np.testing.assert_array_equal(closed_form_target(jnp.ones(3), ball, 0.0), ball.center)
     # A constant J has g = 0: Phase I stops after one iteration without moving.
     constant = lambda x, key: jnp.zeros(())
-    state = phase_one(constant, ball, x, jax.random.PRNGKey(0), AdversaryConfig(epsilon=EPSILON, num_samples=4))
+    state = phase_one(constant, ball, x, jax.random.PRNGKey(0), AdversaryConfig(epsilon=EPSILON, grad_samples=4))
     assert int(state.iteration) == 1 and float(state.step_size) == 0.0
     np.testing.assert_array_equal(state.x, x)
     # Without a measured W nothing is measured: that field is NaN by definition, every other one finite.
@@ -255,7 +255,7 @@ def test_phase_one_held_to_the_measured_w_ends_on_the_true_boundary():
     the measured W Phase I ends inside the true ball, on its boundary (J pushes it outwards)."""
     epsilon, g = 0.02, jnp.array([1.0, 2.0, -2.0]) / 3.0
     objective = lambda x, key: g @ x
-    config = AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=4)
+    config = AdversaryConfig(epsilon=epsilon, grad_samples=8, adversary_iterations=4)
     ball = ball_for(jnp.eye(3))
     model = phase_one(objective, ball, jnp.zeros(3), jax.random.PRNGKey(0), config)
     assert float(steep_w(model.x)) > 4 * epsilon  # the premise: the model alone leaves the true ball
@@ -281,10 +281,10 @@ def two_minima(x, key):
 def test_starts_find_the_global_minimum_where_the_papers_phase_one_finds_the_local_one():
     ball = ball_for(TWO_MINIMA_H0)
     run = jax.jit(phase_one, static_argnums=0)
-    paper = run(two_minima, ball, jnp.zeros(2), jax.random.PRNGKey(0), AdversaryConfig(0.5, num_samples=16))
+    paper = run(two_minima, ball, jnp.zeros(2), jax.random.PRNGKey(0), AdversaryConfig(0.5, grad_samples=16))
     np.testing.assert_allclose(paper.x, SHALLOW, atol=0.02)
     assert float(paper.objective) == pytest.approx(-1.0, abs=0.01)
-    wide = run(two_minima, ball, jnp.zeros(2), jax.random.PRNGKey(0), AdversaryConfig(0.5, num_samples=16, starts=6))
+    wide = run(two_minima, ball, jnp.zeros(2), jax.random.PRNGKey(0), AdversaryConfig(0.5, grad_samples=16, starts=6))
     np.testing.assert_allclose(wide.x, DEEP, atol=0.02)
     assert float(wide.objective) == pytest.approx(-2.0, abs=0.01)
     assert float(wide.wasserstein) <= 0.5 * (1 + 1e-5)
@@ -297,7 +297,7 @@ def test_a_start_outside_the_measured_ball_is_held_to_it_along_its_ray():
     ball, epsilon = ball_for(jnp.eye(3)), 0.02
     towards = jnp.array([1.0, 2.0, -2.0]) / 3.0
     objective = lambda x, key: towards @ x  # noqa: E731  the worst start is the surface point along −towards
-    config = AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=1, starts=8)
+    config = AdversaryConfig(epsilon=epsilon, grad_samples=8, adversary_iterations=1, starts=8)
     state = jax.jit(phase_one, static_argnums=(0, 5))(
         objective, ball, jnp.zeros(3), jax.random.PRNGKey(3), config, steep_w
     )
@@ -335,7 +335,7 @@ def test_the_survey_returns_the_objective_at_its_points_and_leaves_the_search_un
     def moded(x, k, deterministic):
         return sampled_toy_objective(x, k) + jnp.where(deterministic, 100.0, 0.0)
 
-    config = AdversaryConfig(epsilon=EPSILON, num_samples=4, max_iterations=3)
+    config = AdversaryConfig(epsilon=EPSILON, grad_samples=4, adversary_iterations=3)
     run = jax.jit(phase_one, static_argnums=0)
     with_survey = run(moded, ball, jnp.zeros(3), key, config, survey=Survey(probes, keys, modes))
     brute = jax.vmap(sampled_toy_objective)(probes, keys) + jnp.where(modes, 100.0, 0.0)
@@ -360,11 +360,11 @@ def test_the_probe_set_is_held_to_the_measured_ball():
     [
         (dict(epsilon=-0.1), "epsilon"),
         (dict(epsilon=0.1, sigma=0.0), "sigma"),
-        (dict(epsilon=0.1, num_samples=7), "even"),
+        (dict(epsilon=0.1, grad_samples=7), "even"),
         (dict(epsilon=0.1, backtrack=1.0), "backtrack"),
         (dict(epsilon=0.1, armijo=0.0), "armijo"),
         (dict(epsilon=0.1, grad_tol=-1.0), "grad_tol"),
-        (dict(epsilon=0.1, max_iterations=0), "max_iterations"),
+        (dict(epsilon=0.1, adversary_iterations=0), "adversary_iterations"),
         (dict(epsilon=0.1, num_step_sizes=0), "num_step_sizes"),
         (dict(epsilon=0.1, perturbation="sphere"), "perturbation"),
         (dict(epsilon=0.1, max_halvings=0), "max_halvings"),

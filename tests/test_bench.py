@@ -43,7 +43,7 @@ def test_training_steps_fractions_and_ratios(bench):
     assert steps["ppo"] == c["ppo_iterations"] * c["batch"] * c["num_steps"]
     # One survey pass (the return at φ0, the probe set), then two batched passes per Phase I iteration (gradient
     # samples + x; x + line-search candidates), the shorter padded to the longer: every point simulated is counted.
-    width = max(c["grad_samples"], c["step_sizes"]) + 1
+    width = max(c["grad_samples"], c["num_step_sizes"]) + 1
     passes = 1 + 2 * t["adversary_iterations_run"]
     assert steps["adversary"] == passes * width * c["episodes"] * c["episode_steps"] > 0
     assert steps["total"] == steps["ppo"] + steps["adversary"]

@@ -1,13 +1,16 @@
 """Config by dotted path (``TrainConfig.override``, ``wr2l train --set``) and the config.json round trip."""
 
+import dataclasses
+
 import pytest
 
 from wr2l_jax import algorithm_table
+from wr2l_jax.adversary import AdversaryConfig
 from wr2l_jax.algorithm_table import ENTRIES
 from wr2l_jax.cli import build_parser
 from wr2l_jax.cli.train import train_overrides
 from wr2l_jax.config_paths import parse_assignments
-from wr2l_jax.train.config import TrainConfig, preset
+from wr2l_jax.train.config import TrainConfig, WR2LConfig, preset
 
 
 def test_override_sets_nested_fields_and_parses_strings():
@@ -67,3 +70,28 @@ def test_config_json_round_trips_for_every_algorithm(algo):
         # Budgets round to the nearest whole unit of an iteration: for EPOpt's whole episodes, a batch of them.
         unit = config.learner.static.num_steps if algo == "epopt-traj" else ppo.env_steps_per_outer
         assert abs(config.env_steps_per_outer - ppo.env_steps_per_outer) <= 0.5 * max(unit, ppo.env_steps_per_outer)
+
+
+def test_every_adversary_setting_has_one_name_and_wr2l_train_set_reaches_it():
+    """Each field of AdversaryConfig is the WR2LConfig field of the same name, and ``--set wr2l.NAME=VALUE``
+    reaches Phase I's own config with it (the five below once had no way in)."""
+    args = ["train", "--env", "cartpole"]
+    wanted = {"grad_tol": 0.01, "armijo": 0.2, "backtrack": 0.25, "antithetic": False, "max_halvings": 3}
+    wanted |= {"grad_samples": 3, "adversary_iterations": 5, "num_step_sizes": 3, "sigma": 0.1, "starts": 2}
+    for name, value in wanted.items():
+        args += ["--set", f"wr2l.{name}={str(value).lower()}"]
+    config = preset("cartpole", "smoke").override(train_overrides(build_parser().parse_args(args)))
+    adversary = config.wr2l.adversary(0.05)
+    assert {f.name for f in dataclasses.fields(AdversaryConfig)} <= {f.name for f in dataclasses.fields(WR2LConfig)}
+    assert {name: getattr(adversary, name) for name in wanted} == wanted and adversary.epsilon == 0.05
+    with pytest.raises(ValueError, match="armijo = 1.5; allowed: a float in"):
+        config.override({"wr2l.armijo": "1.5"})
+    with pytest.raises(ValueError, match="grad_samples = 3; allowed: an even integer"):
+        config.override({"wr2l.antithetic": "true"})
+
+
+def test_a_config_json_written_before_the_rename_of_step_sizes_still_reads():
+    config = preset("cartpole", "smoke")
+    old = config.to_json()
+    old["wr2l"] = {("step_sizes" if k == "num_step_sizes" else k): v for k, v in old["wr2l"].items()}
+    assert TrainConfig.from_json(old) == config

@@ -165,6 +165,6 @@ def test_measured_w_equals_epsilon_where_phase_one_stops_on_a_quadratic_w():
             ball,
             jnp.zeros(6),
             jax.random.PRNGKey(0),
-            AdversaryConfig(epsilon=epsilon, num_samples=8, max_iterations=2),
+            AdversaryConfig(epsilon=epsilon, grad_samples=8, adversary_iterations=2),
         )
         np.testing.assert_allclose(w(state.x), epsilon, rtol=1e-3)

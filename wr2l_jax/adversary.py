@@ -62,8 +62,8 @@ class AdversaryConfig:
       grad_tol: stop once ‖g‖ ≤ grad_tol (a step is not taken from such a point).
       armijo: sufficient-decrease constant c1 ∈ (0, 1): accept α when J(x + αp) ≤ J(x) + c1 α gᵀp.
       backtrack: step-size ratio β ∈ (0, 1): candidate steps are 1, β, β², ...
-      num_samples: J evaluations per gradient estimate (even when antithetic).
-      max_iterations: iteration cap of the inner loop.
+      grad_samples: J evaluations per gradient estimate (even when antithetic).
+      adversary_iterations: iteration cap of the inner loop (it stops sooner once ‖g‖ ≤ grad_tol).
       num_step_sizes: how many candidate steps the line search tries (all in one batched evaluation).
       antithetic: antithetic pairs in the gradient estimate.
       perturbation: ``"isotropic"``: the gradient's samples are ``x + σu``, ``u ~ N(0, I)`` in normalised units;
@@ -80,8 +80,8 @@ class AdversaryConfig:
     grad_tol: float = 1e-6
     armijo: float = 1e-4
     backtrack: float = 0.5
-    num_samples: int = struct.field(pytree_node=False, default=32)
-    max_iterations: int = struct.field(pytree_node=False, default=10)
+    grad_samples: int = struct.field(pytree_node=False, default=32)
+    adversary_iterations: int = struct.field(pytree_node=False, default=10)
     num_step_sizes: int = struct.field(pytree_node=False, default=6)
     antithetic: bool = struct.field(pytree_node=False, default=True)
     perturbation: str = struct.field(pytree_node=False, default="isotropic")
@@ -89,7 +89,7 @@ class AdversaryConfig:
     starts: int = struct.field(pytree_node=False, default=0)
 
     def __post_init__(self):
-        check_sample_config(sigma=self.sigma, num_samples=self.num_samples, antithetic=self.antithetic)
+        check_sample_config(sigma=self.sigma, num_samples=self.grad_samples, antithetic=self.antithetic)
         if self.perturbation not in PERTURBATIONS:
             raise ValueError(f"perturbation = {self.perturbation!r}; allowed: {', '.join(PERTURBATIONS)}")
         checks = {
@@ -102,7 +102,7 @@ class AdversaryConfig:
             v = concrete_float(value)
             if v is not None and not ok(v):
                 raise ValueError(f"{name} must be {rule}, got {value}")
-        for name in ("max_iterations", "num_step_sizes", "max_halvings"):
+        for name in ("adversary_iterations", "num_step_sizes", "max_halvings"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if int(self.starts) < 0:
@@ -297,14 +297,14 @@ def ball_metric(ball: WassersteinBall, epsilon) -> jax.Array:
 class _GradientSamples(NamedTuple):
     """Where Proposition 1 evaluates J around ``x`` and how to read the values back (``to_gradient``)."""
 
-    points: jax.Array  # [num_samples + 1, d]: the perturbed points, then x
-    to_gradient: Callable[[jax.Array], jax.Array]  # values [num_samples + 1] -> ∇J [d]
+    points: jax.Array  # [grad_samples + 1, d]: the perturbed points, then x
+    to_gradient: Callable[[jax.Array], jax.Array]  # values [grad_samples + 1] -> ∇J [d]
 
 
 def _gradient_samples(x: jax.Array, key: jax.Array, ball: WassersteinBall, config: AdversaryConfig) -> _GradientSamples:
     """Proposition 1's points around ``x``; with ``perturbation="ball"`` they are those of ``y ↦ J(x + Ly)`` at
     ``y = 0`` and the gradient is mapped back, ``∇_x = L^{-1} ∇_y`` (``L`` symmetric)."""
-    sample = dict(sigma=config.sigma, num_samples=config.num_samples, antithetic=config.antithetic)
+    sample = dict(sigma=config.sigma, num_samples=config.grad_samples, antithetic=config.antithetic)
     if config.perturbation == "isotropic":
         points, u = gradient_points(x, key, **sample)
         return _GradientSamples(points, lambda values: gradient_from_values(u, values, config.sigma).grad)
@@ -323,10 +323,10 @@ def return_gradient(f, x: jax.Array, key: jax.Array, ball: WassersteinBall, conf
     return samples.to_gradient(jax.vmap(f)(shard_batch(samples.points)))
 
 
-def evaluation_width(num_samples: int, num_step_sizes: int) -> int:
+def evaluation_width(grad_samples: int, num_step_sizes: int) -> int:
     """Points of every batched J evaluation of Phase I: the gradient's samples and x, or x and the line search's
     candidates, whichever is more (the other pass is padded with x; a survey is cut into passes of this width)."""
-    return max(num_samples, num_step_sizes) + 1
+    return max(grad_samples, num_step_sizes) + 1
 
 
 def survey_passes(survey_size: int, starts: int, width: int) -> int:
@@ -430,7 +430,7 @@ def _search(
     its perturbations and its episode key (shared by its two passes) from ``iteration_key(j)``."""
     x0 = first.x
     d, dtype = x0.shape[0], x0.dtype
-    width = evaluation_width(config.num_samples, config.num_step_sizes)
+    width = evaluation_width(config.grad_samples, config.num_step_sizes)
     alphas = config.backtrack ** jnp.arange(config.num_step_sizes, dtype=dtype)
     grad_key0, episode_key0 = jax.random.split(iteration_key(first.iteration))
     if survey is None:
@@ -473,7 +473,7 @@ def _search(
         return c._replace(state=state, direction=jnp.where(last, start - ball.center, 0.0))
 
     def after_gradient(c: _Search, values: jax.Array, samples: _GradientSamples) -> _Search:
-        grad = samples.to_gradient(values[: config.num_samples + 1])
+        grad = samples.to_gradient(values[: config.grad_samples + 1])
         grad_norm = jnp.linalg.norm(grad)
         x = c.state.x
         direction = jnp.where(grad_norm > config.grad_tol, search_direction(grad, x, ball, config.epsilon), 0.0)
@@ -609,7 +609,7 @@ def phase_one(
     constrain: bool = True,
     survey: Survey | None = None,
 ) -> AdversaryState:
-    """Run Phase I from a feasible ``x0`` ``[d]`` until ``max_iterations`` or ‖g‖ ≤ ``grad_tol``; with
+    """Run Phase I from a feasible ``x0`` ``[d]`` until ``adversary_iterations`` or ‖g‖ ≤ ``grad_tol``; with
     ``wasserstein`` (the measured W) every step also stays where the measured W ≤ ε (unless ``constrain`` is off:
     then W is only measured at each iterate, for the record).
 
@@ -637,5 +637,5 @@ def phase_one(
         wasserstein,
         constrain,
         survey,
-        until=config.max_iterations,
+        until=config.adversary_iterations,
     )

@@ -201,7 +201,7 @@ def _training_result(
             "outer_iterations": tc.outer_iterations,
             "grad_samples": wr2l.grad_samples,
             "adversary_iterations": wr2l.adversary_iterations,
-            "step_sizes": wr2l.step_sizes,
+            "num_step_sizes": wr2l.num_step_sizes,
             "episodes": wr2l.episodes,
             "episode_steps": wr2l.episode_steps,
             "hessian_samples": wr2l.hessian_samples,

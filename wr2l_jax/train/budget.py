@@ -44,7 +44,7 @@ def _phase_one_most(t: Trainer) -> int:
     """WR²L's Phase I at its most: the survey's passes (the return at φ0 and the 2d + 1 probes, as
     ``algorithms._wr2l`` lays them out, with ``starts``), then two passes per iteration, less the φ0 lane."""
     cfg = t.config.wr2l
-    width = evaluation_width(cfg.grad_samples, cfg.step_sizes)
+    width = evaluation_width(cfg.grad_samples, cfg.num_step_sizes)
     survey = survey_passes(2 * t.parameterization.size + 2, cfg.starts, width)
     return (survey + 2 * cfg.adversary_iterations) * t.adversary_steps_per_evaluation - t.eval_env_steps
 

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from wr2l_jax import algorithm_table, config_paths, tasks
-from wr2l_jax.adversary import PERTURBATIONS
+from wr2l_jax.adversary import PERTURBATIONS, AdversaryConfig
 from wr2l_jax.envs import TASK_NAMES, make
 from wr2l_jax.ppo.config import PPOConfig, PPOStatic
 from wr2l_jax.ppo.presets import default_config
@@ -37,7 +37,8 @@ def _check(value, name, ok, allowed):
 
 @dataclasses.dataclass(frozen=True)
 class WR2LConfig:
-    """Phase I settings (the adversary) and the estimates it rests on.
+    """Phase I settings (the adversary) and the estimates it rests on. Every field of
+    :class:`~wr2l_jax.adversary.AdversaryConfig` is one of these, under the same name (:meth:`adversary`).
 
     Attributes:
       epsilon: radius ε ≥ 0 of the ball ``W(φ) ≤ ε``, W the mean over the bucket's (s, a) pairs of the squared
@@ -64,9 +65,14 @@ class WR2LConfig:
       starts: K ≥ 0 candidate starts on the ball's surface (its semi-axis ends, then random directions),
         evaluated in one batch beside the start above; the worst, held to the measured ball, starts Phase I's
         iterations. 0 is the paper's Phase I.
-      grad_samples: J evaluations per gradient estimate (even: antithetic pairs).
-      adversary_iterations: Phase I iterations per outer iteration.
-      step_sizes: candidate steps of the batched Armijo backtracking.
+      grad_samples: J evaluations per gradient estimate (even when ``antithetic``).
+      adversary_iterations: Phase I iterations per outer iteration (fewer once ‖g‖ ≤ ``grad_tol``).
+      num_step_sizes: candidate steps 1, β, β², ... of the batched Armijo backtracking (β: ``backtrack``).
+      grad_tol: Phase I stops once the gradient's norm is ≤ this (a step is not taken from such a point).
+      armijo: the sufficient-decrease constant c1 ∈ (0, 1) of the line search.
+      backtrack: the ratio β ∈ (0, 1) of its candidate steps.
+      antithetic: the gradient's samples come in antithetic pairs.
+      max_halvings: bisection rounds that hold a step (and the probe set) to the measured W ≤ ε.
       episodes: episodes per J evaluation (common random numbers across perturbations).
       episode_steps: step cap of those episodes.
       hessian_sigma: σ of the zero-order H0 estimate (Prop. 2, ``hessian="zero_order"``).
@@ -80,7 +86,12 @@ class WR2LConfig:
     sigma: float = 0.05
     grad_samples: int = 16
     adversary_iterations: int = 2
-    step_sizes: int = 4
+    num_step_sizes: int = 4
+    grad_tol: float = 1e-6
+    armijo: float = 1e-4
+    backtrack: float = 0.5
+    antithetic: bool = True
+    max_halvings: int = 10
     episodes: int = 4
     episode_steps: int = 1000
     hessian_sigma: float = 0.05
@@ -107,16 +118,28 @@ class WR2LConfig:
             _check(getattr(self, name), name, lambda v, allowed=allowed: v in allowed, ", ".join(allowed))
         for name in ("sigma", "hessian_sigma"):
             _check(getattr(self, name), name, lambda v: math.isfinite(v) and v > 0, "a finite float > 0")
-        for name in ("grad_samples", "hessian_samples"):
-            _check(
-                getattr(self, name),
-                name,
-                lambda v: isinstance(v, int) and v >= 2 and v % 2 == 0,
-                "an even integer >= 2 (antithetic pairs)",
-            )
+        _check(
+            self.hessian_samples,
+            "hessian_samples",
+            lambda v: isinstance(v, int) and v >= 2 and v % 2 == 0,
+            "an even integer >= 2 (antithetic pairs)",
+        )
+        if not isinstance(self.antithetic, bool):
+            raise ValueError(f"antithetic = {self.antithetic!r}; allowed: true or false")
+        even = self.antithetic
+        _check(
+            self.grad_samples,
+            "grad_samples",
+            lambda v: isinstance(v, int) and v >= 1 + even and v % (1 + even) == 0,
+            "an even integer >= 2 (antithetic pairs)" if even else "an integer >= 1",
+        )
+        _check(self.grad_tol, "grad_tol", lambda v: math.isfinite(v) and v >= 0, "a finite float >= 0")
+        for name in ("armijo", "backtrack"):
+            _check(getattr(self, name), name, lambda v: 0 < v < 1, "a float in (0, 1)")
         for name in (
             "adversary_iterations",
-            "step_sizes",
+            "num_step_sizes",
+            "max_halvings",
             "episodes",
             "episode_steps",
             "bucket_envs",
@@ -125,6 +148,12 @@ class WR2LConfig:
         ):
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
         _check(self.starts, "starts", lambda v: isinstance(v, int) and v >= 0, "an integer >= 0")
+
+    def adversary(self, epsilon) -> AdversaryConfig:
+        """Phase I's settings (:class:`~wr2l_jax.adversary.AdversaryConfig`): this config's fields of the same
+        names, with the radius ``epsilon`` (``[]``, traced: the run's ``TrainerState.epsilon``)."""
+        same = {f.name: getattr(self, f.name) for f in dataclasses.fields(AdversaryConfig) if f.name != "epsilon"}
+        return AdversaryConfig(epsilon=epsilon, **same)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -252,7 +281,10 @@ class TrainConfig:
     def from_json(cls, data: Mapping[str, Any]) -> TrainConfig:
         """The inverse of :meth:`to_json` (a ``config.json`` of a run directory)."""
         data = dict(data)
-        ppo, wr2l, params = data.pop("ppo"), data.pop("wr2l"), data.pop("params")
+        ppo, wr2l, params = data.pop("ppo"), dict(data.pop("wr2l")), data.pop("params")
+        # Run directories written before WR2LConfig and AdversaryConfig shared one vocabulary (campaign/ holds some).
+        if "step_sizes" in wr2l:
+            wr2l["num_step_sizes"] = wr2l.pop("step_sizes")
         randomization = RandomizationConfig(**data.pop("randomization", {}))
         learner = data.pop("learner", None)
         return cls(
@@ -310,8 +342,12 @@ _FALLBACK_EPSILON = 0.01
 def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
     """The ``paper`` (GPU-sized) or ``smoke`` (CPU, minutes) configuration of ``env``, with field overrides.
 
-    ``paper`` takes PPO's GPU preset (many parallel worlds, :mod:`wr2l_jax.ppo.presets`) for the PPO budget and the
-    paper's reference φ0 and 2D parameter set; ``smoke`` shrinks every size so a run finishes on a laptop CPU.
+    ``paper`` is the paper's experiment (its parameter set, reference φ0 and ε) sized for an accelerator: it takes
+    PPO's ``gpu`` scale whole (many parallel worlds, its hyper-parameters and budget; :mod:`wr2l_jax.ppo.presets`).
+    ``smoke`` shrinks every size so a run finishes on a laptop CPU, with the hyper-parameters of PPO's ``paper``
+    scale (the standard PPO MuJoCo settings) rather than the ``gpu`` scale's, which were chosen with its 2,048
+    worlds. The preset names are the run's, PPO's scale names say where its numbers come from; both stay, as the
+    runs already made carry them (``tests/test_preset_numbers.py`` pins every preset's numbers).
     """
     if name not in PRESETS:
         raise ValueError(f"preset = {name!r}; allowed: {', '.join(PRESETS)}")
@@ -349,7 +385,7 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
                 epsilon=0.01,
                 grad_samples=4,
                 adversary_iterations=1,
-                step_sizes=2,
+                num_step_sizes=2,
                 episodes=2,
                 episode_steps=50,
                 hessian_samples=64,

@@ -33,7 +33,6 @@ from jax.sharding import Mesh
 
 from wr2l_jax import algorithm_table
 from wr2l_jax.adversary import (
-    AdversaryConfig,
     AdversaryState,
     Survey,
     WassersteinBall,
@@ -93,7 +92,7 @@ class Trainer:
         probe set, the return at φ0, the candidate starts), each ``episodes`` whole scans of ``episode_steps``. The
         measured-W probes (two steps of each bucket pair per probe) are not counted."""
         cfg = self.config.wr2l
-        return evaluation_width(cfg.grad_samples, cfg.step_sizes) * cfg.episodes * cfg.episode_steps
+        return evaluation_width(cfg.grad_samples, cfg.num_step_sizes) * cfg.episodes * cfg.episode_steps
 
     @property
     def adversary_steps_per_iteration(self) -> int:
@@ -194,7 +193,7 @@ class Trainer:
         probes = jnp.zeros((2 * d + 1, d))
         if self.algorithm.uses_probes:
             measured = self.wasserstein(bucket) if self.config.wr2l.constraint == "measured" else None
-            probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured)
+            probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured, self.config.wr2l.max_halvings)
         initial = self.learner.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
         return TrainerState(
             learner=self.learner.init(k_learner, initial, hyper),
@@ -250,15 +249,7 @@ class Trainer:
         (``WR2LConfig.constraint``); W is measured at each iterate either way (``AdversaryState.measured``).
         ``survey``'s points are evaluated in Phase I's first batch (``AdversaryState.survey``)."""
         cfg = self.config.wr2l
-        adversary = AdversaryConfig(
-            epsilon=state.epsilon,
-            sigma=cfg.sigma,
-            num_samples=cfg.grad_samples,
-            max_iterations=cfg.adversary_iterations,
-            num_step_sizes=cfg.step_sizes,
-            perturbation=cfg.perturbation,
-            starts=cfg.starts,
-        )
+        adversary = cfg.adversary(state.epsilon)
         constrain = cfg.constraint == "measured"
         wasserstein = self.wasserstein(state.bucket)
         x0 = state.x if cfg.start == "last" else jnp.zeros_like(state.x)
