@@ -65,7 +65,7 @@ def test_a_randomized_task_over_the_ball_resets_inside_it_and_at_phi0_before_it_
     assert np.all(np.abs(x) <= half * (1 + 1e-5)) and x.min() < -0.9 * half and x.max() > 0.9 * half
     assert np.all(x >= np.asarray(task.coords.x_low)) and np.all(x <= np.asarray(task.coords.x_high))
     # DR ±50 % keeps its own source distribution: no ball.
-    assert make_train(dataclasses.replace(config, algo="dr")).ppo.task.base_model.axes is None
+    assert make_train(dataclasses.replace(config, algo="dr")).learner.task.base_model.axes is None
 
 
 def test_the_trainer_trains_dr_ball_under_draws_from_its_own_ball():

@@ -44,7 +44,7 @@ def test_sharded_training_and_evaluation_equal_one_device(outputs):
     assert {
         "eval.returns",
         "eval.nominal",
-        "['state'].ppo.params.actor['params']['MLP_0']['Dense_0']['kernel']",
+        "['state'].learner.params.actor['params']['MLP_0']['Dense_0']['kernel']",
     } <= set(single.files)
     for name in single.files:
         a, b = single[name], sharded[name]

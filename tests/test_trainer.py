@@ -65,7 +65,7 @@ def test_chunk_does_not_retrace_and_seed_is_deterministic():
         for _ in range(3):
             s, _ = chunk(s)
         runs.append(s)
-    chex.assert_trees_all_equal(runs[0].ppo.params, runs[1].ppo.params)
+    chex.assert_trees_all_equal(runs[0].learner.params, runs[1].learner.params)
     np.testing.assert_array_equal(runs[0].x, runs[1].x)
 
 
