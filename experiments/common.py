@@ -35,7 +35,8 @@ from wr2l_jax.evaluation.stats import format_summary, sample_std, seed_summary
 from wr2l_jax.evaluation.steps import BUDGET_NOTE, budget_cell, steps_cell
 from wr2l_jax.train.budget import apply_budget
 from wr2l_jax.train.config import TrainConfig, preset
-from wr2l_jax.train.run import latest_checkpoint, train_runs
+from wr2l_jax.train.run import train_runs
+from wr2l_jax.train.run_dir import latest_checkpoint
 
 DEFAULT_BASELINES = ("ppo", "dr", "epopt")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -160,7 +160,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         sharding.initialize_distributed()  # before anything touches a device
         import jax
 
-        from wr2l_jax.train.run import NonFiniteError, train_run
+        from wr2l_jax.train.hooks import NonFiniteError
+        from wr2l_jax.train.run import train_run
 
     config, out = _config(args, jax.default_backend())
     try:

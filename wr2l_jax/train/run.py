@@ -21,21 +21,18 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import shlex
 import sys
 import time
-import warnings
+from collections.abc import Sequence
+from contextlib import ExitStack
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import orbax.checkpoint as ocp
 from jax.sharding import Mesh
-from tensorboardX import SummaryWriter
-from tqdm.auto import tqdm
 
 from wr2l_jax import algorithm_table
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
@@ -43,12 +40,19 @@ from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
 from wr2l_jax.train.budget import budget_summary, final_steps, outer_steps, simulated_steps
 from wr2l_jax.train.config import TrainConfig, preset
+from wr2l_jax.train.hooks import (
+    Callback,
+    ChunkDone,
+    OutsideBallWarning,
+    ProgressBar,
+    TensorBoard,
+    append_metrics,
+    check_finite,
+    save_checkpoint,
+)
 from wr2l_jax.train.plots import plot_run
+from wr2l_jax.train.run_dir import RunDir, restore_checkpoint
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
-
-
-class NonFiniteError(RuntimeError):
-    """Training produced a NaN or infinity; the run directory keeps the last good checkpoint."""
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -141,100 +145,6 @@ def _host(metrics: dict) -> list[dict[str, Any]]:
     return rows
 
 
-def _check_finite(state: TrainerState, rows: list[dict]) -> None:
-    for row in rows:
-        for k in ("return_nominal", "wasserstein_model", "wasserstein_measured", "phi_distance"):
-            if not np.all(np.isfinite(row[k])):
-                raise NonFiniteError(f"outer iteration {row['outer']}: {k} = {row[k]} is not finite")
-        # NaN marks a loss that was not computed (DDPG's warm-up, an entropy a deterministic policy lacks, a run
-        # stopped by the entropy rule); an infinity is a diverged one.
-        for k in ("entropy", "policy_loss", "value_loss"):
-            if np.any(np.isinf(row[k])):
-                raise NonFiniteError(f"outer iteration {row['outer']}: {k} = {row[k]} is not finite")
-    for path, leaf in jax.tree_util.tree_leaves_with_path(state.learner.params):
-        if not np.all(np.isfinite(np.asarray(leaf))):
-            raise NonFiniteError(f"policy parameter {jax.tree_util.keystr(path)} is not finite")
-
-
-def _leaves_to_save(state: Any) -> dict[str, Any]:
-    """The state's non-empty leaves by position: orbax cannot write zero-size arrays, and MJX data has some
-    (``act`` of a model without actuator activations). Works on arrays and on ``jax.ShapeDtypeStruct``s."""
-    return {f"leaf_{i:05d}": leaf for i, leaf in enumerate(jax.tree.leaves(state)) if math.prod(np.shape(leaf))}
-
-
-def _restore_leaves(template: Any, saved: dict[str, Any]) -> Any:
-    """``template`` with its non-empty leaves taken from ``saved`` (same configuration, so the same positions);
-    empty leaves are made from the template's shape and dtype."""
-    leaves, treedef = jax.tree.flatten(template)
-    leaves = [
-        saved.get(f"leaf_{i:05d}", None) if math.prod(np.shape(leaf)) else jnp.zeros(np.shape(leaf), leaf.dtype)
-        for i, leaf in enumerate(leaves)
-    ]
-    return jax.tree.unflatten(treedef, leaves)
-
-
-def latest_checkpoint(path: str) -> int | None:
-    """The outer iteration of run directory ``path``'s latest checkpoint, or None before its first."""
-    checkpoints = os.path.join(os.path.abspath(path), "checkpoints")
-    return ocp.CheckpointManager(checkpoints).latest_step() if os.path.isdir(checkpoints) else None
-
-
-def restore_checkpoint(path: str, template: Any, step: int | None = None) -> Any:
-    """The TrainerState saved in run directory ``path`` (latest step by default), shaped like ``template``
-    (a state or its ``jax.eval_shape``)."""
-    manager = ocp.CheckpointManager(os.path.join(os.path.abspath(path), "checkpoints"))
-    step = manager.latest_step() if step is None else step
-    if step is None:
-        raise ValueError(f"{path} has no checkpoint yet; allowed: a run directory with at least one saved chunk")
-    saved = manager.restore(step, args=ocp.args.StandardRestore(_leaves_to_save(template)))
-    return _restore_leaves(template, saved)
-
-
-class RunDir:
-    """Files of one run."""
-
-    def __init__(self, path: str):
-        self.path = os.path.abspath(path)
-        os.makedirs(self.path, exist_ok=True)
-        self.metrics_path = os.path.join(self.path, "metrics.jsonl")
-        self.checkpoints = ocp.CheckpointManager(
-            os.path.join(self.path, "checkpoints"),
-            options=ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False),
-        )
-
-    def file(self, name: str) -> str:
-        return os.path.join(self.path, name)
-
-    def read_metrics(self) -> list[dict]:
-        if not os.path.exists(self.metrics_path):
-            return []
-        with open(self.metrics_path) as f:
-            return [json.loads(line) for line in f if line.strip()]
-
-    def keep_metrics_until(self, outer: int) -> list[dict]:
-        """Drop metric lines past the restored checkpoint (written after it, before a crash)."""
-        rows = [r for r in self.read_metrics() if r["outer"] <= outer]
-        with open(self.metrics_path, "w") as f:
-            f.writelines(json.dumps(r) + "\n" for r in rows)
-        return rows
-
-    def append_metrics(self, rows: list[dict]) -> None:
-        with open(self.metrics_path, "a") as f:
-            f.writelines(json.dumps(r) + "\n" for r in rows)
-
-
-def _write_tensorboard(writer: SummaryWriter, rows: list[dict], names) -> None:
-    for row in rows:
-        for k, v in row.items():
-            if k == "phi":
-                for name, value in zip(names, v, strict=True):
-                    writer.add_scalar(f"phi/{name}", value, row["env_steps"])
-            elif isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
-                # NaN marks a metric that does not apply (the PPO baseline has no worst case): nothing to draw.
-                writer.add_scalar(k, v, row["env_steps"])
-    writer.flush()
-
-
 def _say(progress: bool, message: str) -> None:
     say(message, progress)
 
@@ -294,27 +204,19 @@ def _report_balls(trainer: Trainer, states: list, runs: list[RunDir], progress: 
         _say(progress, f"{os.path.basename(run.path)}: {sentence}")
 
 
-def _warn_outside_ball(rows: list[dict], run: RunDir, warned: set, progress: bool) -> None:
-    """Warn once per run when the measured W at the worst case exceeds 2ε: the second-order model is off there
-    (only Phase I on the model alone, ``wr2l.constraint=model``, can get there)."""
-    for row in rows:
-        eps, measured = row["epsilon"], row["wasserstein_measured"]
-        if eps > 0 and measured > 2 * eps and run.path not in warned:
-            warned.add(run.path)
-            message = (
-                f"{os.path.basename(run.path)}, outer iteration {row['outer']}: the measured W at the worst "
-                f"case is {measured:.3g} = {measured / eps:.1f}× ε = {eps:g}; the second-order model "
-                f"½xᵀH0x underestimates W there (wr2l.constraint=measured holds Phase I to the measured W)"
-            )
-            _say(True, f"warning: {message}") if progress else warnings.warn(message, stacklevel=2)
-
-
 def train_run(
-    config: TrainConfig, out_dir: str, *, resume: bool = False, progress: bool = True, mesh: Mesh | None = None
+    config: TrainConfig,
+    out_dir: str,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    mesh: Mesh | None = None,
+    callbacks: Sequence[Callback] = (),
 ) -> dict:
     """Train ``config`` into ``out_dir`` (or continue it with ``resume``), its batches split over ``mesh``
-    (:func:`wr2l_jax.sharding.make_mesh`; a resumed run may use another); returns the summary."""
-    return train_runs([config], [out_dir], resume=resume, progress=progress, mesh=mesh)[0]
+    (:func:`wr2l_jax.sharding.make_mesh`; a resumed run may use another); returns the summary. Each of
+    ``callbacks`` is called after every chunk with a :class:`~wr2l_jax.train.hooks.ChunkDone`."""
+    return train_runs([config], [out_dir], resume=resume, progress=progress, mesh=mesh, callbacks=callbacks)[0]
 
 
 def train_runs(
@@ -324,11 +226,14 @@ def train_runs(
     resume: bool = False,
     progress: bool = True,
     mesh: Mesh | None = None,
+    callbacks: Sequence[Callback] = (),
 ) -> list[dict]:
     """Train runs that differ only in seed and ε as ONE vmapped program (one compile; on a GPU, one batch of
     work), each into its own run directory, exactly as :func:`train_run` would train it alone (same files, same
     numbers up to float reassociation); returns their summaries. ``resume`` continues runs whose last
-    checkpoints are at the same outer iteration."""
+    checkpoints are at the same outer iteration. After every chunk each of ``callbacks`` is called once per run
+    with a :class:`~wr2l_jax.train.hooks.ChunkDone` (its metrics of every outer iteration of the chunk), after the
+    built-in hooks (:mod:`wr2l_jax.train.hooks`)."""
     runs, configs = _open_runs(list(configs), list(out_dirs), resume)
     n = len(runs)
     if n > 1 and mesh is not None and mesh.size > 1:
@@ -337,7 +242,7 @@ def train_runs(
             f"program when splitting over devices, or one device for runs trained together"
         )
     try:
-        return _train(runs, configs, resume, progress, mesh)
+        return _train(runs, configs, resume, progress, mesh, list(callbacks))
     except KeyboardInterrupt:
         raise _interrupted(runs) from None
 
@@ -406,7 +311,39 @@ def _compile_chunk(trainer: Trainer, state, vectorize, progress: bool):
     return chunk_fn, compile_s
 
 
-def _train(runs: list[RunDir], configs: list[TrainConfig], resume: bool, progress: bool, mesh: Mesh | None):
+def _timed(trainer: Trainer, n: int, rows: list[dict], history: list[dict], elapsed: float) -> list[dict]:
+    """A chunk's ``rows`` of one run with what the host measures added: the simulated steps so far (``history``:
+    the run's earlier rows), each iteration's share of the chunk's ``elapsed`` seconds and the speeds of the ``n``
+    runs trained together."""
+    config = trainer.config
+    adversary = sum(r.get("adversary_env_steps", 0) for r in history)
+    for r in rows:
+        adversary += r.get("adversary_env_steps", 0)
+        # Every step simulated so far, by the summary's count: curves can be drawn against it.
+        r["simulated_env_steps"] = simulated_steps(trainer, r["env_steps"], r["outer"], adversary)["total"]
+        r["wall_s"] = elapsed / len(rows)
+        simulated = config.env_steps_per_outer + outer_steps(trainer, r.get("adversary_env_steps", 0))
+        r["env_steps_per_s"] = n * config.env_steps_per_outer / r["wall_s"]
+        r["simulated_steps_per_s"] = n * simulated / r["wall_s"]
+    return rows
+
+
+def _hooks(trainer: Trainer, runs: list[RunDir], outer: int, progress: bool, stack: ExitStack) -> list[Callback]:
+    """The built-in hooks in the order they run (:mod:`wr2l_jax.train.hooks`), those with files held open by
+    ``stack``; ``outer``: the outer iteration training starts from."""
+    config, n = trainer.config, len(runs)
+    desc = f"{config.algo} {config.env}" + (f" ×{n}" if n > 1 else "")
+    return [
+        check_finite,
+        append_metrics,
+        save_checkpoint,
+        stack.enter_context(TensorBoard(runs, trainer.parameterization.names)),
+        OutsideBallWarning(progress),
+        stack.enter_context(ProgressBar(config.outer_iterations, outer, desc, progress)),
+    ]
+
+
+def _train(runs, configs, resume: bool, progress: bool, mesh: Mesh | None, callbacks: list[Callback]):
     n, config = len(runs), configs[0]
     with phase(f"{config.algo} {config.env}: building the trainer", progress):
         trainer = make_train(config, mesh)
@@ -420,70 +357,43 @@ def _train(runs: list[RunDir], configs: list[TrainConfig], resume: bool, progres
     outer = lambda s: int(np.asarray(s.outer).reshape(-1)[0])  # noqa: E731
     # A finished run that is resumed only writes its summary again: nothing to compile.
     chunk_fn, compile_s = _compile_chunk(trainer, state, vectorize, progress) if outer(state) < total else (None, 0.0)
-    writers = [SummaryWriter(run.file("tb")) for run in runs]
-    names = trainer.parameterization.names
-    bar = tqdm(
-        total=total,
-        initial=outer(state),
-        disable=not progress,
-        unit="outer",
-        desc=f"{config.algo} {config.env}" + (f" ×{n}" if n > 1 else ""),
-    )
-    wall_train, warned = 0.0, set()
-    try:
+    wall_train = 0.0
+    with ExitStack() as stack:
+        hooks = _hooks(trainer, runs, outer(state), progress, stack) + callbacks
         while outer(state) < total:
             t0 = time.perf_counter()
-            new_state, metrics = interruptible(_ready, chunk_fn, state)
+            state, metrics = interruptible(_ready, chunk_fn, state)
             per_run = [_host(m) for m in _unstack(metrics, n)]
             elapsed = time.perf_counter() - t0
             wall_train += elapsed
-            for run, s, chunk_rows in zip(runs, _unstack(new_state, n), per_run, strict=True):
-                try:
-                    _check_finite(s, chunk_rows)
-                except NonFiniteError as err:
-                    raise NonFiniteError(f"{run.path}: {err}") from None
-            state = new_state
+            done = [
+                ChunkDone(run, i, s, _timed(trainer, n, chunk_rows, rows[i], elapsed))
+                for i, (run, s, chunk_rows) in enumerate(zip(runs, _unstack(state, n), per_run, strict=True))
+            ]
             with deferred_interrupt():  # a chunk's metrics, checkpoint and logs are written whole
-                for i, (run, s, chunk_rows) in enumerate(zip(runs, _unstack(state, n), per_run, strict=True)):
-                    adversary = sum(r.get("adversary_env_steps", 0) for r in rows[i])
-                    for r in chunk_rows:
-                        adversary += r.get("adversary_env_steps", 0)
-                        # Every step simulated so far, by the summary's count: curves can be drawn against it.
-                        so_far = simulated_steps(trainer, r["env_steps"], r["outer"], adversary)
-                        r["simulated_env_steps"] = so_far["total"]
-                        r["wall_s"] = elapsed / len(chunk_rows)
-                        simulated = config.env_steps_per_outer + outer_steps(trainer, r.get("adversary_env_steps", 0))
-                        r["env_steps_per_s"] = n * config.env_steps_per_outer / r["wall_s"]
-                        r["simulated_steps_per_s"] = n * simulated / r["wall_s"]
-                    run.append_metrics(chunk_rows)
-                    run.checkpoints.save(int(s.outer), args=ocp.args.StandardSave(_leaves_to_save(s)))
-                    run.checkpoints.wait_until_finished()
-                    _write_tensorboard(writers[i], chunk_rows, names)
-                    _warn_outside_ball(chunk_rows, run, warned, progress)
-                    rows[i] += chunk_rows
-            last = per_run[0][-1]
-            bar.set_postfix(
-                R0=f"{last['return_nominal']:.1f}",
-                Rworst=f"{last['return_worst']:.1f}",
-                W=f"{last['wasserstein_measured']:.3g}",
-                dphi=f"{last['phi_distance']:.3g}",
-                H=f"{last['entropy']:.2f}",
-                sps=f"{last['env_steps_per_s']:.3g}",
-            )
-            bar.update(len(per_run[0]))
-    finally:
-        bar.close()
-        for writer in writers:
-            writer.close()
+                for hook in hooks:
+                    for d in done:
+                        hook(d)
+            for d in done:
+                rows[d.index] += d.rows
     wall = time.perf_counter() - t_start
-    summaries = []
-    for run, c, s, run_rows in zip(runs, configs, _unstack(state, n), rows, strict=True):
-        summary = {**_summary(c, trainer, s, run_rows, wall_train, compile_s, wall), "trained_together": n}
-        with open(run.file("summary.json"), "w") as f:
-            json.dump(summary, f, indent=2)
-        plot_run(run_rows, names, np.asarray(trainer.coords.reference), run.path)
-        summaries.append(summary)
-    return summaries
+    return [
+        _finish(
+            run,
+            _summary(c, trainer, s, run_rows, wall_train, compile_s, wall) | {"trained_together": n},
+            trainer,
+            run_rows,
+        )
+        for run, c, s, run_rows in zip(runs, configs, _unstack(state, n), rows, strict=True)
+    ]
+
+
+def _finish(run: RunDir, summary: dict, trainer: Trainer, rows: list[dict]) -> dict:
+    """Write the run's ``summary.json`` and plots; ``summary`` itself."""
+    with open(run.file("summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    plot_run(rows, trainer.parameterization.names, np.asarray(trainer.coords.reference), run.path)
+    return summary
 
 
 def _ball_summary(trainer: Trainer, state: TrainerState) -> dict | None:
@@ -500,7 +410,15 @@ def _ball_summary(trainer: Trainer, state: TrainerState) -> dict | None:
     }
 
 
-def _summary(config: TrainConfig, trainer: Trainer, state: TrainerState, rows, wall_train, compile_s, wall) -> dict:
+def _summary(
+    config: TrainConfig,
+    trainer: Trainer,
+    state: TrainerState,
+    rows: list[dict],
+    wall_train: float,
+    compile_s: float,
+    wall: float,
+) -> dict:
     last = rows[-1] if rows else {}
     phi = np.asarray(trainer.coords.to_physical(state.x)).tolist()
     return {
