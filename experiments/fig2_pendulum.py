@@ -15,20 +15,19 @@ from __future__ import annotations
 
 import os
 
-from common import (
+from common import parser, setup
+
+from wr2l_jax.envs import make
+from wr2l_jax.evaluation.adversary_trace import append_trace_section
+from wr2l_jax.evaluation.figures import (
     baseline_groups,
     evaluate_and_plot,
     overrides_note,
-    parser,
     progress_note,
-    setup,
     table_rows,
     wr2l_groups,
     write_markdown,
 )
-
-from wr2l_jax.envs import make
-from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 

@@ -15,18 +15,17 @@ from __future__ import annotations
 
 import os
 
-from common import (
+from common import parser, setup
+
+from wr2l_jax.evaluation.adversary_trace import append_trace_section
+from wr2l_jax.evaluation.figures import (
     baseline_groups,
     evaluate_and_plot,
     overrides_note,
-    parser,
-    setup,
     table_rows,
     wr2l_groups,
     write_markdown,
 )
-
-from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 PAPER_EPSILONS = {"hopper": (0.003, 0.015), "walker2d": (0.1, 1.0), "halfcheetah": (0.005, 0.03)}

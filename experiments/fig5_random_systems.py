@@ -15,17 +15,16 @@ from __future__ import annotations
 
 import os
 
-from common import (
+from common import parser, setup
+
+from wr2l_jax.evaluation.figures import (
     baseline_groups,
     ensure_runs,
     evaluate_and_plot,
     overrides_note,
-    parser,
-    setup,
     table_rows,
     write_markdown,
 )
-
 from wr2l_jax.evaluation.systems import random_systems
 
 ENVS = ("hopper", "halfcheetah")

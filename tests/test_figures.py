@@ -135,3 +135,17 @@ def test_fresh_seeds_and_phase_one_modes_are_groups_of_their_own(tmp_path):
             assert bad[1] in str(stop) and "allowed" in str(stop)
         else:
             raise AssertionError(f"{bad} was accepted")
+
+
+def test_the_figure_runs_are_named_by_the_package():
+    """Run naming lives in :mod:`wr2l_jax.evaluation.figures`: seed and ε are in the name, under the runs root."""
+    import dataclasses
+
+    from wr2l_jax.evaluation.figures import EVAL_SIZES, Setup, run_path
+
+    s = Setup("smoke", (0, 1), "/runs", "/out", EVAL_SIZES["smoke"])
+    config = preset("cartpole", "smoke")
+    names = {run_path(s, dataclasses.replace(config, seed=seed)) for seed in (0, 1)}
+    wider = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, epsilon=0.5))
+    assert len(names | {run_path(s, wider)}) == 3
+    assert all(n.startswith("/runs/cartpole-") and n.endswith(("-smoke-seed0", "-smoke-seed1")) for n in names)

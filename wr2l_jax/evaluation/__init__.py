@@ -1,6 +1,7 @@
 """Robustness evaluation: returns of a policy on many test systems, their summary, and the files ``wr2l eval``
 writes. See :mod:`~wr2l_jax.evaluation.systems` (which systems), :mod:`~wr2l_jax.evaluation.core` (the batched
-returns), :mod:`~wr2l_jax.evaluation.runs` (policies from run directories), :mod:`~wr2l_jax.evaluation.report`.
+returns), :mod:`~wr2l_jax.evaluation.runs` (policies from run directories), :mod:`~wr2l_jax.evaluation.report`,
+:mod:`~wr2l_jax.evaluation.figures` (the paper figures' runs, evaluation cache and tables).
 """
 
 from wr2l_jax.evaluation.core import EvalResult, Evaluator, evaluate, summarize
