@@ -9,7 +9,8 @@ each mapped to physical units and clipped to the physical bounds. For one parame
 
 Both describe the quadratic model of W. :func:`measured_reach` gives, per parameter alone, where the *measured* W
 reaches ε on the way to those ends: what Phase I with ``constraint="measured"`` can reach (W grows faster than its
-model away from φ0, so this is the shorter reach wherever the model is off).
+model away from φ0, so this is the shorter reach wherever the model is off). :func:`measured_alone` is the same
+inside a traced program (``summary.json``'s ``measured_alone``, from the run's own ball and bucket).
 """
 
 from __future__ import annotations
@@ -58,6 +59,26 @@ def ball_reach(ball: WassersteinBall, coords: Coords, epsilon: float) -> Reach:
     )
 
 
+def measured_alone(
+    wasserstein: Constraint, ball: WassersteinBall, coords: Coords, epsilon, max_halvings: int = 12
+) -> tuple[jax.Array, jax.Array]:
+    """The physical ``[d]`` low and high ends, per parameter alone, of the measured ball ``W ≤ ε``: each end of
+    :func:`ball_reach`'s ``alone`` segment pulled in along its axis to where the measured W (``wasserstein(x) ->
+    []``) reaches ε, to within 2^-max_halvings of the segment (:func:`feasible_fraction`). Traceable: ``ball``
+    and ``epsilon`` may be traced, so a run's own ball is measured inside one jitted call."""
+    d = ball.center.shape[0]
+
+    def shortened(axis_end):
+        end = jnp.clip(ball.center + axis_end * _alone(ball, epsilon), ball.low, ball.high) - ball.center
+        return ball.center + feasible_fraction(wasserstein, ball.center, end, epsilon, max_halvings) * end
+
+    # One end at a time (a map, not a vmap): a vmap would hold 2d buckets' simulations in memory at once.
+    points = jax.lax.map(shortened, jnp.concatenate([-jnp.eye(d), jnp.eye(d)]))  # [2d, d]: each axis, both ways
+    physical = jax.vmap(coords.to_physical)(points)
+    index = jnp.arange(d)
+    return physical[index, index], physical[d + index, index]
+
+
 def measured_reach(
     wasserstein: Constraint,
     ball: WassersteinBall,
@@ -65,26 +86,10 @@ def measured_reach(
     epsilons: Sequence[float],
     max_halvings: int = 12,
 ) -> dict[float, tuple[np.ndarray, np.ndarray]]:
-    """Per ε of ``epsilons``, the physical ``[d]`` low and high ends, per parameter alone, of the measured ball
-    ``W ≤ ε`` inside the model's reach: each end of :func:`ball_reach`'s ``alone`` segment pulled in along its axis
-    to where the measured W (``wasserstein(x) -> []``) reaches ε, to within 2^-max_halvings of the segment
-    (:func:`feasible_fraction`). One compile serves every ε."""
-    d = ball.center.shape[0]
-
-    @jax.jit
-    def shortened(axis_end, epsilon):
-        end = jnp.clip(ball.center + axis_end * _alone(ball, epsilon), ball.low, ball.high) - ball.center
-        return ball.center + feasible_fraction(wasserstein, ball.center, end, epsilon, max_halvings) * end
-
-    axis_ends = np.concatenate([-np.eye(d), np.eye(d)])  # [2d, d]: each axis, both ways
-    index = np.arange(d)
-    reach = {}
-    for epsilon in epsilons:
-        # One end at a time: a vmap would hold 2d buckets in memory at once.
-        points = jnp.stack([shortened(e, jnp.float32(epsilon)) for e in axis_ends])
-        physical = np.asarray(jax.vmap(coords.to_physical)(points), np.float64)
-        reach[epsilon] = (physical[index, index], physical[d + index, index])
-    return reach
+    """Per ε of ``epsilons``, :func:`measured_alone`'s physical ``[d]`` low and high ends. One compile serves
+    every ε."""
+    ends = jax.jit(lambda epsilon: measured_alone(wasserstein, ball, coords, epsilon, max_halvings))
+    return {epsilon: tuple(np.asarray(end, np.float64) for end in ends(jnp.float32(epsilon))) for epsilon in epsilons}
 
 
 def format_reach(
