@@ -343,7 +343,14 @@ def _hooks(trainer: Trainer, runs: list[RunDir], outer: int, progress: bool, sta
     ]
 
 
-def _train(runs, configs, resume: bool, progress: bool, mesh: Mesh | None, callbacks: list[Callback]):
+def _train(
+    runs: list[RunDir],
+    configs: list[TrainConfig],
+    resume: bool,
+    progress: bool,
+    mesh: Mesh | None,
+    callbacks: list[Callback],
+) -> list[dict]:
     n, config = len(runs), configs[0]
     with phase(f"{config.algo} {config.env}: building the trainer", progress):
         trainer = make_train(config, mesh)
