@@ -15,7 +15,8 @@ plus ``bucket``, the (s, a) pairs collected once at φ0. An algorithm registered
 (:func:`wr2l_jax.train.algorithms.register`) that reports ``adversary_env_steps`` has them counted as
 ``choosing`` (and not charged by a budget mode, which cannot know them before the run). Not counted: the
 simulation behind H0's estimate and the measured-W probes of Phase I's line search (successors of the bucket
-pairs, one step each).
+pairs, one step each), nor what is measured once after training (:mod:`wr2l_jax.train.ball_check`: the held-out
+bucket, the measured reach), which informs no training.
 
 Budget modes (``TrainConfig.budget``): under ``learning`` every algorithm gets the same Phase II steps and the
 rest is extra; under ``total`` the steps an algorithm spends choosing its systems (Phase I, EPOpt's scoring, at

@@ -6,8 +6,9 @@ Run directory::
     metrics.jsonl    one JSON object per outer iteration
     tb/              TensorBoard event files of the same metrics
     checkpoints/     orbax checkpoints of the TrainerState, one per chunk (the last two kept)
-    summary.json     final returns, the worst-case φ by name, W(φ), env steps (Phase II's, and every simulated step
-                     by purpose: wr2l_jax.train.budget), the budget mode, wall-clock
+    summary.json     final returns, the worst-case φ by name, W(φ) (also on a held-out bucket) and the ball's reach
+                     (also the measured one: wr2l_jax.train.ball_check), env steps (Phase II's, and every
+                     simulated step by purpose: wr2l_jax.train.budget), the budget mode, wall-clock
     curves.png, phi.png
 
 A non-finite metric or parameter stops the run with a clear message before anything of that chunk is saved, so
@@ -20,6 +21,7 @@ continue it; a chunk's files are written whole before it stops.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import shlex
@@ -38,6 +40,7 @@ from wr2l_jax import algorithm_table
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
 from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
+from wr2l_jax.train.ball_check import BallCheck, ball_check, held_out_key
 from wr2l_jax.train.budget import budget_summary, final_steps, outer_steps, simulated_steps
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.hooks import (
@@ -383,16 +386,30 @@ def _train(
                         hook(d)
             for d in done:
                 rows[d.index] += d.rows
+    checks = _ball_checks(trainer, configs, state, vectorize, progress)
     wall = time.perf_counter() - t_start
     return [
         _finish(
             run,
-            _summary(c, trainer, s, run_rows, wall_train, compile_s, wall) | {"trained_together": n},
+            _summary(c, trainer, s, run_rows, check, wall_train, compile_s, wall) | {"trained_together": n},
             trainer,
             run_rows,
         )
-        for run, c, s, run_rows in zip(runs, configs, _unstack(state, n), rows, strict=True)
+        for run, c, s, run_rows, check in zip(runs, configs, _unstack(state, n), rows, checks, strict=True)
     ]
+
+
+def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize, progress: bool) -> list:
+    """Per run, its :class:`~wr2l_jax.train.ball_check.BallCheck` on the host (one compile and call for the runs
+    trained together); None per run for an algorithm without a ball."""
+    n = len(configs)
+    if not trainer.algorithm.uses_ball:
+        return [None] * n
+    keys = _stack([held_out_key(trainer, c.seed) for c in configs])
+    what = "measuring W at the worst case on a held-out bucket, and how far the measured ball reaches"
+    with phase(what, progress, short="measuring the ball"):
+        checks = interruptible(_ready, jax.jit(vectorize(functools.partial(ball_check, trainer))), state, keys)
+    return _unstack(jax.device_get(checks), n)
 
 
 def _finish(run: RunDir, summary: dict, trainer: Trainer, rows: list[dict]) -> dict:
@@ -403,15 +420,17 @@ def _finish(run: RunDir, summary: dict, trainer: Trainer, rows: list[dict]) -> d
     return summary
 
 
-def _ball_summary(trainer: Trainer, state: TrainerState) -> dict | None:
-    """What the run's ball reaches per parameter (alone and anywhere, physical units); None without a ball."""
-    if not trainer.algorithm.uses_ball:
+def _ball_summary(trainer: Trainer, state: TrainerState, check: BallCheck | None) -> dict | None:
+    """What the run's ball reaches per parameter (physical units): alone and anywhere in the quadratic model's
+    ball, and alone in the measured one; None without a ball."""
+    if check is None:
         return None
     reach = ball_reach(jax.device_get(state.ball), trainer.coords, float(state.epsilon))
     return {
         name: {
             "alone": [reach.alone_low[i], reach.alone_high[i]],
             "anywhere": [reach.anywhere_low[i], reach.anywhere_high[i]],
+            "measured_alone": [float(check.measured_low[i]), float(check.measured_high[i])],
         }
         for i, name in enumerate(trainer.parameterization.names)
     }
@@ -422,6 +441,7 @@ def _summary(
     trainer: Trainer,
     state: TrainerState,
     rows: list[dict],
+    check: BallCheck | None,
     wall_train: float,
     compile_s: float,
     wall: float,
@@ -429,7 +449,7 @@ def _summary(
     last = rows[-1] if rows else {}
     phi = np.asarray(trainer.coords.to_physical(state.x)).tolist()
     return {
-        "ball_reach": _ball_summary(trainer, state),
+        "ball_reach": _ball_summary(trainer, state, check),
         "h0_eigenvalues": np.linalg.eigvalsh(np.asarray(state.ball.hessian)).tolist()
         if trainer.algorithm.uses_ball
         else None,
@@ -443,6 +463,8 @@ def _summary(
         "phi0": dict(zip(trainer.parameterization.names, np.asarray(trainer.coords.reference).tolist(), strict=True)),
         "wasserstein_model": last.get("wasserstein_model"),
         "wasserstein_measured": last.get("wasserstein_measured"),
+        # Beside the W Phase I is held to, the same point's W on a bucket it never saw (None without a ball).
+        "wasserstein_held_out": None if check is None else float(check.wasserstein_held_out),
         "env_steps": int(state.learner.env_steps),
         "simulated_steps": final_steps(trainer, state, rows),
         "budget": budget_summary(trainer),
