@@ -18,7 +18,6 @@ from wr2l_jax.evaluation.figures import (  # noqa: F401
     EVAL_SIZES,
     Setup,
     applied_overrides,
-    ensure_runs,
     run_path,
     seed_series,
     table_rows,

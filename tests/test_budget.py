@@ -5,7 +5,6 @@ import dataclasses
 import json
 import math
 import os
-import sys
 import types
 
 import pytest
@@ -91,16 +90,15 @@ def test_summary_and_metrics_count_every_simulated_step_as_a_hand_count_does(tmp
 
 def test_a_figure_run_set_to_the_total_budget_has_its_iterations_charged(monkeypatch, tmp_path):
     """``--set budget=total`` in the figure scripts charges the steps, as charge_budget does, before training."""
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "experiments"))
-    import common
+    from wr2l_jax.evaluation import figures
 
     trained = []
-    monkeypatch.setattr(common, "train_runs", lambda configs, paths, resume: trained.extend(configs))
+    monkeypatch.setattr(figures, "train_runs", lambda configs, paths, resume: trained.extend(configs))
     overrides = (("budget", "total"), ("ppo_iterations", "10"))
-    s = common.Setup(
-        "smoke", (0,), str(tmp_path / "runs"), str(tmp_path), common.EVAL_SIZES["smoke"], overrides=overrides
+    s = figures.Setup(
+        "smoke", (0,), str(tmp_path / "runs"), str(tmp_path), figures.EVAL_SIZES["smoke"], overrides=overrides
     )
-    common.ensure_runs(s, "cartpole", "wr2l", (0,))
+    figures.ensure_runs(s, "cartpole", "wr2l", (0,))
     (config,) = trained
     assert (config.budget, config.ppo_iterations) == ("total", 10 - math.ceil(PHASE_ONE / PPO_ITERATION))
 
