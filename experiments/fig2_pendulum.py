@@ -18,7 +18,6 @@ import os
 from common import parser, setup
 
 from wr2l_jax.envs import make
-from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.figures import (
     baseline_groups,
     evaluate_and_plot,
@@ -65,9 +64,8 @@ def main() -> None:
     notes += overrides_note(s)
     if s.as_they_stand:
         notes += progress_note(groups)
-    markdown = os.path.join(s.out, f"fig2_{env}.md")
-    write_markdown(markdown, "Fig. 2: pole length", notes, [(f"{env} pole length sweep", table_rows(results))])
-    append_trace_section(markdown, wr2l)
+    sections = [(f"{env} pole length sweep", table_rows(results))]
+    write_markdown(os.path.join(s.out, f"fig2_{env}.md"), "Fig. 2: pole length", notes, sections, wr2l)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,6 @@ import os
 
 from common import parser, setup
 
-from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.figures import (
     baseline_groups,
     evaluate_and_plot,
@@ -51,9 +50,7 @@ def main() -> None:
         f"Mean ± std over seeds."
     )
     notes += overrides_note(s)
-    markdown = os.path.join(s.out, "fig3_torso_density.md")
-    write_markdown(markdown, "Fig. 3: torso density", notes, sections)
-    append_trace_section(markdown, traced)
+    write_markdown(os.path.join(s.out, "fig3_torso_density.md"), "Fig. 3: torso density", notes, sections, traced)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,6 @@ import os
 
 from common import parser, setup
 
-from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.figures import (
     baseline_groups,
     evaluate_and_plot,
@@ -80,9 +79,7 @@ def main() -> None:
         f"Mean ± std over seeds; heat maps show the mean over seeds."
     )
     notes += overrides_note(s)
-    markdown = os.path.join(s.out, "fig4_heatmaps.md")
-    write_markdown(markdown, "Fig. 4: torso density × friction", notes, sections)
-    append_trace_section(markdown, traced)
+    write_markdown(os.path.join(s.out, "fig4_heatmaps.md"), "Fig. 4: torso density × friction", notes, sections, traced)
 
 
 if __name__ == "__main__":

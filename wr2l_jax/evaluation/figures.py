@@ -27,6 +27,7 @@ import jax
 import numpy as np
 
 from wr2l_jax import config_paths
+from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.core import EvalResult, summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, config_meta, evaluate_runs, load_run
@@ -308,7 +309,15 @@ def overrides_note(s: Setup) -> str:
     return f" Every run's config was changed by {changed}{scope}."
 
 
-def write_markdown(path: str, title: str, notes: str, sections: Sequence[tuple[str, list[list[str]]]]) -> None:
+def write_markdown(
+    path: str,
+    title: str,
+    notes: str,
+    sections: Sequence[tuple[str, list[list[str]]]],
+    traced: dict[str, Sequence[str] | None] | None = None,
+) -> None:
+    """The figure's table file: ``notes``, then one table per section; then, for the WR²L groups ``traced``
+    (``{label: [run per seed]}``), where each run's adversary went (:mod:`wr2l_jax.evaluation.adversary_trace`)."""
     header = (
         "| algorithm | seeds | return at φ0 | mean | worst | CVaR10 | budget | simulated env steps / seed |\n"
         "|---|---|---|---|---|---|---|---|\n"
@@ -318,4 +327,5 @@ def write_markdown(path: str, title: str, notes: str, sections: Sequence[tuple[s
         for heading, rows in sections:
             f.write(f"\n## {heading}\n\n{header}")
             f.writelines("| " + " | ".join(r) + " |\n" for r in rows)
+    append_trace_section(path, traced or {})
     print(f"wrote {path}")
