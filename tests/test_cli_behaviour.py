@@ -80,6 +80,8 @@ def test_resume_says_where_it_starts(smoke_run):
     code, _, err = _main(["train", "--resume", "--out", out])  # --env and --algo come from the run
     assert code == 0, err[-2000:]
     assert f"resuming {out} at outer iteration 4 of 4" in err, err
+    # From a checkpoint nothing of init runs: no bucket is collected, no init program compiled.
+    assert "collecting the bucket" not in err and "initialised in" not in err, err
 
 
 # 2. Ctrl-C stops at once, with one line and status 130

@@ -280,14 +280,19 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, prog
         return interruptible(_ready, init, keys, epsilons)
 
 
-def _restore(trainer: Trainer, runs: list[RunDir], state, resume: bool, progress: bool):
-    """The state to start from (the runs' last checkpoint with ``resume``) and the metric rows up to it."""
-    n, total = len(runs), trainer.config.outer_iterations
+def _start(trainer: Trainer, runs: list[RunDir], configs: list[TrainConfig], vectorize, resume: bool, progress: bool):
+    """The state to start from and the metric rows up to it: with ``resume``, the runs' last checkpoint, restored
+    into init's shapes alone (nothing of init is compiled or simulated: on a fresh machine a resumed stage goes
+    straight to the chunk's compile); otherwise, or before a first checkpoint, a fresh init."""
+    total = trainer.config.outer_iterations
     steps = {run.checkpoints.latest_step() for run in runs}
     if not resume or steps == {None}:
         for run in runs:
             if resume:
                 _say(progress, f"resuming {run.path} at outer iteration 0 of {total} (no checkpoint yet)")
+        t_init = time.perf_counter()
+        state = _initial_state(trainer, configs, vectorize, progress)
+        _say(progress, f"initialised in {time.perf_counter() - t_init:.1f} s")
         # From the start: metric lines of an earlier start that saved no checkpoint go.
         return state, [run.keep_metrics_until(0) for run in runs]
     if len(steps) > 1:
@@ -296,8 +301,8 @@ def _restore(trainer: Trainer, runs: list[RunDir], state, resume: bool, progress
             " allowed: runs resumed together from the same one (resume the others separately)"
         )
     (step,) = steps
-    template = _unstack(state, n)
-    state = _stack([trainer.place(restore_checkpoint(run.path, t)) for run, t in zip(runs, template, strict=True)])
+    template = jax.eval_shape(trainer.init, jax.random.PRNGKey(0), jnp.float32(0.0))
+    state = _stack([trainer.place(restore_checkpoint(run.path, template)) for run in runs])
     for run in runs:
         _say(progress, f"resuming {run.path} at outer iteration {step} of {total}")
     return state, [run.keep_metrics_until(int(step)) for run in runs]
@@ -359,9 +364,7 @@ def _train(
         trainer = make_train(config, mesh)
     vectorize = (lambda f: f) if n == 1 else jax.vmap
     t_start = time.perf_counter()
-    state = _initial_state(trainer, configs, vectorize, progress)
-    _say(progress, f"initialised in {time.perf_counter() - t_start:.1f} s")
-    state, rows = _restore(trainer, runs, state, resume, progress)
+    state, rows = _start(trainer, runs, configs, vectorize, resume, progress)
     _report_balls(trainer, _unstack(state, n), runs, progress)
     total = config.outer_iterations
     outer = lambda s: int(np.asarray(s.outer).reshape(-1)[0])  # noqa: E731
