@@ -149,3 +149,20 @@ def test_the_figure_runs_are_named_by_the_package():
     wider = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, epsilon=0.5))
     assert len(names | {run_path(s, wider)}) == 3
     assert all(n.startswith("/runs/cartpole-") and n.endswith(("-smoke-seed0", "-smoke-seed1")) for n in names)
+
+
+def test_as_they_stand_leaves_out_a_run_with_only_inits_checkpoint(tmp_path):
+    import jax
+
+    from wr2l_jax.evaluation.figures import EVAL_SIZES, Setup, ensure_runs, run_path
+    from wr2l_jax.train.run_dir import RunDir
+    from wr2l_jax.train.trainer import make_train
+
+    s = Setup("smoke", (0,), str(tmp_path / "runs"), str(tmp_path), EVAL_SIZES["smoke"], as_they_stand=True)
+    config = preset("cartpole", "smoke", algo="ppo")
+    run = RunDir(run_path(s, config))
+    state = jax.jit(make_train(config).init)(jax.random.PRNGKey(0))
+    run.save_checkpoint(state)  # outer iteration 0: what init saves before the chunk compiles
+    assert ensure_runs(s, "cartpole", "ppo", [0]) == {None: None}
+    run.save_checkpoint(state.replace(outer=state.outer + 1))
+    assert ensure_runs(s, "cartpole", "ppo", [0]) == {None: [run.path]}

@@ -145,7 +145,7 @@ _KILLER = textwrap.dedent(
     def save_then_die(self, step, *args, **kwargs):
         out = save(self, step, *args, **kwargs)
         self.wait_until_finished()
-        if step == 3:
+        if step == int(sys.argv[2]):
             os.kill(os.getpid(), signal.SIGKILL)
         return out
     ocp.CheckpointManager.save = save_then_die
@@ -154,12 +154,18 @@ _KILLER = textwrap.dedent(
 )
 
 
-def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path):
+@pytest.mark.parametrize("killed_at", [0, 3], ids=["after-init-before-the-chunk-compiles", "mid-run"])
+def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path, capsys, killed_at):
     out = str(tmp_path / "killed")
-    proc = subprocess.run([sys.executable, "-c", _KILLER, out], capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-c", _KILLER, out, str(killed_at)], capture_output=True, text=True, timeout=600
+    )
     assert proc.returncode == -9, proc.stderr[-2000:]
     assert not os.path.exists(os.path.join(out, "summary.json"))
-    summary = train_run(CARTPOLE, out, resume=True, progress=False)
+    summary = train_run(CARTPOLE, out, resume=True, progress=True)
+    err = capsys.readouterr().err
+    assert f"resuming {out} at outer iteration {killed_at} of 6" in err, err
+    assert "collecting the bucket" not in err, err  # init's checkpoint spares its bucket and H0
     assert summary["outer_iterations"] == 6
     trainer = make_train(CARTPOLE)
     resumed, uninterrupted = _final_state(out, trainer), _final_state(cartpole_run[0], trainer)

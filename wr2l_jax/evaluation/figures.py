@@ -120,9 +120,10 @@ def ensure_runs(
     }
     paths = {k: run_path(s, c, changes) for k, c in configs.items()}
     if s.as_they_stand:
+        # A checkpoint at outer iteration 0 is init's: nothing of that run is trained yet.
         return {
             eps: None
-            if any(latest_checkpoint(paths[(eps, seed)]) is None for seed in seeds)
+            if any(latest_checkpoint(paths[(eps, seed)]) in (None, 0) for seed in seeds)
             else [paths[(eps, seed)] for seed in seeds]
             for eps in epsilons
         }

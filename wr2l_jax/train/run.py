@@ -5,7 +5,8 @@ Run directory::
     config.json      the TrainConfig (``--resume`` reads it back)
     metrics.jsonl    one JSON object per outer iteration
     tb/              TensorBoard event files of the same metrics
-    checkpoints/     orbax checkpoints of the TrainerState, one per chunk (the last two kept)
+    checkpoints/     orbax checkpoints of the TrainerState: init's (outer iteration 0, saved before the training
+                     chunk compiles) and one per chunk (the last two kept)
     summary.json     final returns, the worst-case φ by name, W(φ) (also on a held-out bucket) and the ball's reach
                      (also the measured one: wr2l_jax.train.ball_check), env steps (Phase II's, and every
                      simulated step by purpose: wr2l_jax.train.budget), the budget mode, wall-clock
@@ -293,6 +294,11 @@ def _start(trainer: Trainer, runs: list[RunDir], configs: list[TrainConfig], vec
         t_init = time.perf_counter()
         state = _initial_state(trainer, configs, vectorize, progress)
         _say(progress, f"initialised in {time.perf_counter() - t_init:.1f} s")
+        # Outer iteration 0 is checkpointed before the chunk's compile: a run cut during that compile (a device
+        # call's deadline, Ctrl-C) resumes without running init's bucket and H0 again.
+        with deferred_interrupt():
+            for run, run_state in zip(runs, _unstack(state, len(runs)), strict=True):
+                run.save_checkpoint(run_state)
         # From the start: metric lines of an earlier start that saved no checkpoint go.
         return state, [run.keep_metrics_until(0) for run in runs]
     if len(steps) > 1:
