@@ -43,7 +43,9 @@ def restore_checkpoint(path: str, template: Any, step: int | None = None) -> Any
     manager = ocp.CheckpointManager(os.path.join(os.path.abspath(path), "checkpoints"))
     step = manager.latest_step() if step is None else step
     if step is None:
-        raise ValueError(f"{path} has no checkpoint yet; allowed: a run directory whose init finished (it saves outer iteration 0)")
+        raise ValueError(
+            f"{path} has no checkpoint yet; allowed: a run directory whose init finished (it saves outer iteration 0)"
+        )
     saved = manager.restore(step, args=ocp.args.StandardRestore(leaves_to_save(template)))
     return _restore_leaves(template, saved)
 
