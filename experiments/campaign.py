@@ -175,6 +175,26 @@ STAGES: dict[str, Stage] = {
             what="MJX env-steps/s at 1,024 / 4,096 / 16,384 worlds, shared vs per-world φ, gym vs fast profile",
         ),
         Stage(
+            "rk4-speed",
+            (
+                (
+                    "python",
+                    "experiments/rk4_step_speed.py",
+                    "--tasks",
+                    "hopper",
+                    "walker2d",
+                    "--worlds",
+                    "4096",
+                    "--steps",
+                    "100",
+                    "--out",
+                    "{out}",
+                ),
+            ),
+            timeout_s=300,
+            what="mjx.step vs the rolled RK4 step on hopper and walker2d: compile s, StableHLO ops, env-steps/s",
+        ),
+        Stage(
             "h0",
             (("python", "experiments/h0_compare.py", "--out", "{out}"),),
             timeout_s=420,

@@ -5,7 +5,8 @@ observation, reward terms, healthy/termination rules, reset noise and the 1,000-
 ``TimeLimit``). The model is an argument of every function, so φ perturbations are data.
 
 Solver profiles (:data:`PROFILES`) choose the constraint solver's iteration counts; ``gym`` keeps the XML's own
-settings. The measured speed and fidelity of each are in ``docs/benchmarks.md``.
+settings. The measured speed and fidelity of each are in ``docs/benchmarks.md``. The RK4 models (hopper, walker2d,
+the pendulum) step through :func:`wr2l_jax.envs.rk4.rolled_rk4_step`: MJX's numbers, a quarter of its code.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import mujoco
 from wr2l_jax.envs._mjx import mjx
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.mjx_params import TaskParams, build_spec
+from wr2l_jax.envs.rk4 import rolled_rk4_step, supports_rolled_rk4
 
 ASSETS = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets")
 
@@ -69,12 +71,13 @@ def counting_physics_steps() -> Iterator[None]:
         _COUNTING.reset(token)
 
 
-def _physics_step():
+def _physics_step(step):
+    """``step`` (``(model, data) -> data``), named for the compile report while it counts."""
     if not _COUNTING.get():
-        return mjx.step
+        return step
 
     def mjx_physics_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:  # a fresh function: no shared trace cache
-        return mjx.step(model, data)
+        return step(model, data)
 
     return jax.jit(mjx_physics_step)
 
@@ -121,6 +124,8 @@ class MjxTask(Task):
         self.action_low = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 0])
         self.action_high = jnp.asarray(self.mj_model.actuator_ctrlrange[:, 1])
         self.dt = self.mj_model.opt.timestep * self.spec.frame_skip
+        # RK4 models step with one copy of forward in a program instead of four (same numbers: envs.rk4).
+        self.physics_step = rolled_rk4_step if supports_rolled_rk4(self.mj_model) else mjx.step
         # Built eagerly: a lazily built model first read inside jit would cache a tracer.
         self._base_model = mjx.put_model(self.mj_model)
 
@@ -174,7 +179,7 @@ class MjxTask(Task):
     def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> mjx.Data:
         """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``)."""
         data = data.replace(ctrl=action.astype(data.ctrl.dtype))
-        step = _physics_step()
+        step = _physics_step(self.physics_step)
         return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: step(model, d), data)
 
     def state_vector(self, state: EnvState) -> jax.Array:
