@@ -48,7 +48,7 @@ def measure(task_name: str, stepper_name: str, worlds: int, steps: int) -> dict:
     times = []
     for _ in range(3):
         start = time.perf_counter()
-        jax.block_until_ready(compiled(data, controls))
+        qpos = jax.block_until_ready(compiled(data, controls))
         times.append(time.perf_counter() - start)
     run_s = statistics.median(times)
     return {
@@ -60,7 +60,7 @@ def measure(task_name: str, stepper_name: str, worlds: int, steps: int) -> dict:
         "compile_s": round(compile_s, 2),
         "run_s": round(run_s, 4),
         "env_steps_per_s": round(worlds * steps / run_s),
-        "finite": bool(jnp.isfinite(compiled(data, controls)).all()),
+        "finite": bool(jnp.isfinite(qpos).all()),
     }
 
 

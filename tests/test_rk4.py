@@ -15,7 +15,7 @@ STEPS = 10
 
 
 def _trajectories(task, data, stepper):
-    """``(qpos, qvel, qacc, qacc_warmstart)`` each ``[STEPS, n]``: ``stepper`` under random controls."""
+    """``(qpos, qvel, qacc, qacc_warmstart, time)``, each ``[STEPS, ...]``: ``stepper`` under random controls."""
     controls = jax.random.uniform(jax.random.PRNGKey(1), (STEPS, task.action_size), minval=-1.0, maxval=1.0)
 
     def body(d, ctrl):
@@ -50,7 +50,7 @@ def test_later_steps_differ_from_mjx_steps_by_float_reordering_only(stepped):
         np.testing.assert_allclose(np.asarray(n), np.asarray(r), rtol=1e-5, atol=1e-6, err_msg=name)
 
 
-def test_the_rolled_step_holds_a_quarter_of_the_forward_passes(stepped):
+def test_the_rolled_steps_program_is_under_half_of_mjx_steps(stepped):
     task, _, _ = stepped
     data = mjx.make_data(task.base_model)
     sizes = [
