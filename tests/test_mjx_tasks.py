@@ -80,6 +80,27 @@ def test_tracks_gymnasium_v5(tasks, name, resync):
         assert bool(state.terminated) == terminated, f"termination differs at step {i}"
 
 
+@pytest.mark.parametrize("name", ["hopper", "halfcheetah"])  # the rolled RK4 step and mjx.step's Euler
+def test_a_reset_without_forward_steps_as_set_state_does(tasks, name):
+    """A reset takes no ``forward`` (Gymnasium's ``set_state`` runs one): from the same state with the derived
+    quantities ``forward`` fills in, the episode is the same to the bit, in the same compiled step."""
+    from wr2l_jax.envs._mjx import mjx
+
+    task, step, reset_to = tasks[name]
+    model = task.base_model
+    rng = np.random.default_rng(7)
+    qpos = task.mj_model.qpos0 + rng.uniform(-0.05, 0.05, task.mj_model.nq)
+    qvel = rng.uniform(-0.5, 0.5, task.mj_model.nv)
+    bare = reset_to(model, jnp.asarray(qpos), jnp.asarray(qvel))
+    forwarded = bare.replace(physics=jax.jit(mjx.forward)(model, bare.physics))
+    assert float(jnp.max(jnp.abs(forwarded.physics.xpos - bare.physics.xpos))) > 0.1  # forward did fill them in
+    for i, a in enumerate(_actions(task, 20, seed=8)):
+        bare, forwarded = step(model, bare, jnp.asarray(a)), step(model, forwarded, jnp.asarray(a))
+        for field in ("obs", "reward", "terminated"):
+            np.testing.assert_array_equal(getattr(bare, field), getattr(forwarded, field), err_msg=f"{field}, step {i}")
+        np.testing.assert_array_equal(bare.physics.qacc_warmstart, forwarded.physics.qacc_warmstart)
+
+
 def _random_values(param, rng):
     """In-bounds values within ±40% of the reference (zero references drawn in [0, 1])."""
     ref = param.reference

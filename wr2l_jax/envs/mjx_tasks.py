@@ -145,9 +145,15 @@ class MjxTask(Task):
         return self.reset_to(model, qpos, qvel)
 
     def reset_to(self, model: mjx.Model, qpos: jax.Array, qvel: jax.Array) -> EnvState:
-        """Start an episode from a given ``[nq]`` ``qpos`` and ``[nv]`` ``qvel`` (Gymnasium's ``set_state``)."""
+        """Start an episode from a given ``[nq]`` ``qpos`` and ``[nv]`` ``qvel`` (Gymnasium's ``set_state``).
+
+        Unlike ``set_state``, no ``forward`` runs here: the quantities it derives (positions of bodies, contacts,
+        accelerations) stay zero until the first step, whose own ``forward`` computes them from ``qpos``, ``qvel``
+        and the zero warm start alone. Every observation, reward and termination of these tasks reads ``qpos`` and
+        ``qvel`` only, so the episode is the same to the bit (``tests/test_mjx_tasks.py``), and a program that
+        resets worlds holds no copy of ``forward`` for it (about 13k of a hopper reset's 13.9k StableHLO ops).
+        """
         data = mjx.make_data(model).replace(qpos=qpos, qvel=qvel)
-        data = mjx.forward(model, data)
         zero = jnp.zeros((), qpos.dtype)
         return EnvState(
             physics=data,

@@ -160,9 +160,9 @@ class Rollout:
         """``num_steps`` steps of every world under ``model``; returns the new state, ``[T, B]`` transitions and
         the statistics of the episodes that ended."""
         step_worlds = jax.vmap(self._step_world, in_axes=(self.model_axes, 0, 0, 0))
-        # One reset state per world is drawn per rollout rather than per step: an MJX reset costs a full
-        # mjx.forward, which per step would add a fifth to a frame-skip-4 step. A world that ends twice within
-        # one rollout (T steps, far shorter than a trained episode) restarts from the same state twice.
+        # One reset state per world is drawn per rollout rather than per step, as every run so far has drawn
+        # them (a reset no longer costs a forward, but per-step draws would change every result). A world that
+        # ends twice within one rollout (T steps, far shorter than a trained episode) restarts from the same state.
         k_fresh, key = jax.random.split(key)
         fresh = reset_worlds(self.task, model, jax.random.split(k_fresh, self.num_envs), self.model_axes)
 
