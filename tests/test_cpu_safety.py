@@ -68,6 +68,6 @@ def test_apply_leaves_accelerators_and_opt_out_alone(monkeypatch):
     assert cpu_safety.apply() is None
     monkeypatch.delenv(cpu_safety.ENV)
     monkeypatch.setenv("JAX_PLATFORMS", "cuda")
-    assert cpu_safety._cpu_only() is False
+    assert cpu_safety.cpu_only() is False
     monkeypatch.setenv("JAX_PLATFORMS", "cpu")
-    assert cpu_safety._cpu_only() is True
+    assert cpu_safety.cpu_only() is True

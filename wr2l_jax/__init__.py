@@ -7,12 +7,13 @@ The research entry points, imported on first use (``import wr2l_jax`` stays chea
     state, metrics = jax.jit(jax.vmap(train))(keys)       # seeds in one program
 
 On a CPU-only machine importing the package keeps JAX to one core (:mod:`wr2l_jax.cpu_safety`: XLA:CPU's thread
-pool can otherwise deadlock on vmapped programs); ``WR2L_CPU_PIN=off`` before the import keeps every core.
+pool can otherwise deadlock on vmapped programs); ``WR2L_CPU_PIN=off`` before the import keeps every core. It also
+sets XLA:CPU's faster-compiling kernel emitters (:mod:`wr2l_jax.xla_cpu_options`; ``WR2L_XLA_CPU_OPTIONS=off``).
 """
 
 import importlib
 
-from wr2l_jax import cpu_safety
+from wr2l_jax import cpu_safety, xla_cpu_options
 
 __version__ = "0.1.0"
 
@@ -26,6 +27,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 cpu_safety.apply()
+xla_cpu_options.apply()
 
 
 def __getattr__(name: str):

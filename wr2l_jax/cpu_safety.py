@@ -28,7 +28,7 @@ given_cores: frozenset[int] | None = None
 _ACCELERATOR_PLUGINS = ("jax_plugins", "jax_cuda12_plugin", "jax_cuda13_plugin", "jax_rocm7_plugin", "libtpu")
 
 
-def _cpu_only() -> bool:
+def cpu_only() -> bool:
     """Whether JAX will run on the CPU: ``JAX_PLATFORMS`` says so, or no accelerator plugin is installed."""
     platforms = os.environ.get("JAX_PLATFORMS", "").strip().lower()
     if platforms:
@@ -36,7 +36,7 @@ def _cpu_only() -> bool:
     return not any(importlib.util.find_spec(name) is not None for name in _ACCELERATOR_PLUGINS)
 
 
-def _backend_started() -> bool:
+def backend_started() -> bool:
     bridge = sys.modules.get("jax._src.xla_bridge")
     return bool(getattr(bridge, "_backends", None))
 
@@ -47,9 +47,9 @@ def apply() -> int | None:
     if os.environ.get(ENV, "").strip().lower() in ("off", "0", "false") or not hasattr(os, "sched_setaffinity"):
         return None
     cores = sorted(os.sched_getaffinity(0))
-    if len(cores) == 1 or not _cpu_only():
+    if len(cores) == 1 or not cpu_only():
         return None
-    if _backend_started():
+    if backend_started():
         warnings.warn(
             f"JAX's CPU backend started before wr2l_jax could size its thread pool ({len(cores)} cores): vmapped "
             "programs with batched LAPACK kernels can deadlock. Import wr2l_jax before running any JAX code, or "

@@ -1,0 +1,48 @@
+"""XLA:CPU compiles this package's programs with its legacy kernel emitters: on the CPU, compiling is most of a run.
+
+Every program here is large (one MJX step is ~13k StableHLO ops) and, on the CPU, compiled for longer than it
+runs. jaxlib 0.10's XLA:CPU emits fused kernels with its MLIR fusion emitters by default; with
+``--xla_cpu_use_fusion_emitters=false`` it uses its older LLVM emitters, which compile the same programs 1.6–3×
+faster on one core, measured (``docs/benchmarks.md``): hopper's WR²L init 320.5 → 148.5 s cold, its PPO chunk
+169.1 → 99.6 s, a hopper rollout 71.4 → 23.5 s. MJX programs run as fast or faster (that rollout 15.2 → 11.8 s),
+so MJX runs gain minutes. Small pure-JAX programs can run slower: the cart-pole's paper-preset PPO chunk took 0.70 s
+a call against 0.38 s (its compile 12.6 s against 16.8 s), so a 30-iteration cart-pole PPO run comes out about
+even. Numbers differ from the default's by float reordering.
+
+``import wr2l_jax`` calls :func:`apply`. It adds the option to ``XLA_FLAGS`` only where it was measured and is known
+to exist: JAX on the CPU alone, jaxlib 0.10 (XLA aborts the process on a flag it does not know, and later jaxlibs
+are not measured here), ``XLA_FLAGS`` not naming the option already, ``WR2L_XLA_CPU_OPTIONS`` not ``off``, and
+JAX's backend not yet started (XLA reads ``XLA_FLAGS`` once, when it starts).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+
+from wr2l_jax.cpu_safety import backend_started, cpu_only
+
+ENV = "WR2L_XLA_CPU_OPTIONS"  # "off" keeps XLA:CPU's own defaults
+OPTION = "--xla_cpu_use_fusion_emitters"
+MEASURED_JAXLIB = (0, 10)  # the jaxlib minor release these options were measured on
+
+
+def _jaxlib_release() -> tuple[int, ...] | None:
+    try:
+        version = importlib.metadata.version("jaxlib")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+    return tuple(int(part) for part in version.split(".")[:2] if part.isdigit())
+
+
+def apply() -> str | None:
+    """Add ``--xla_cpu_use_fusion_emitters=false`` to ``XLA_FLAGS`` where the module docstring says; returns the
+    flag added, or None if nothing was done. Idempotent."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if os.environ.get(ENV, "").strip().lower() in ("off", "0", "false") or OPTION in flags:
+        return None
+    if not cpu_only() or _jaxlib_release() != MEASURED_JAXLIB or backend_started():
+        return None
+    flag = f"{OPTION}=false"
+    os.environ["XLA_FLAGS"] = f"{flags} {flag}".strip()
+    return flag
