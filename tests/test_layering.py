@@ -17,6 +17,7 @@ LAYERS = [
         "sharding",
         "export",
         "cpu_safety",
+        "xla_cpu_options",
         "progress",
     },
     {"coords", "estimators"},
