@@ -36,6 +36,11 @@ def cpu_only() -> bool:
     return not any(importlib.util.find_spec(name) is not None for name in _ACCELERATOR_PLUGINS)
 
 
+def opted_out(variable: str) -> bool:
+    """Whether the environment ``variable`` turns an import-time measure off (``off``, ``0`` or ``false``)."""
+    return os.environ.get(variable, "").strip().lower() in ("off", "0", "false")
+
+
 def backend_started() -> bool:
     bridge = sys.modules.get("jax._src.xla_bridge")
     return bool(getattr(bridge, "_backends", None))
@@ -44,7 +49,7 @@ def backend_started() -> bool:
 def apply() -> int | None:
     """Pin this thread to one core if JAX will run on a multi-core CPU; returns the core, or None if nothing
     was done. Idempotent; safe to call before or after ``import jax``."""
-    if os.environ.get(ENV, "").strip().lower() in ("off", "0", "false") or not hasattr(os, "sched_setaffinity"):
+    if opted_out(ENV) or not hasattr(os, "sched_setaffinity"):
         return None
     cores = sorted(os.sched_getaffinity(0))
     if len(cores) == 1 or not cpu_only():

@@ -2,12 +2,12 @@
 
 Every program here is large (one MJX step is ~13k StableHLO ops) and, on the CPU, compiled for longer than it
 runs. jaxlib 0.10's XLA:CPU emits fused kernels with its MLIR fusion emitters by default; with
-``--xla_cpu_use_fusion_emitters=false`` it uses its older LLVM emitters, which compile the same programs 1.6–3×
-faster on one core, measured (``docs/benchmarks.md``): hopper's WR²L init 320.5 → 148.5 s cold, its PPO chunk
-169.1 → 99.6 s, a hopper rollout 71.4 → 23.5 s. MJX programs run as fast or faster (that rollout 15.2 → 11.8 s),
-so MJX runs gain minutes. Small pure-JAX programs can run slower: the cart-pole's paper-preset PPO chunk took 0.70 s
-a call against 0.38 s (its compile 12.6 s against 16.8 s), so a 30-iteration cart-pole PPO run comes out about
-even. Numbers differ from the default's by float reordering.
+``--xla_cpu_use_fusion_emitters=false`` it uses its older LLVM emitters, which compile the same programs 1.5–3×
+faster on one core, measured (``docs/benchmarks.md``): hopper's WR²L init 320.5 → 147.3 s cold, its PPO chunk
+169.1 → 91.7 s, its WR²L chunk 287.8 → 188.2 s, a hopper rollout 71.4 → 23.5 s. MJX programs run as fast or
+faster (that rollout 15.2 → 11.8 s), so MJX runs gain minutes. Small pure-JAX programs can run slower: the
+cart-pole's paper-preset PPO chunk took 0.70 s a call against 0.38 s (its compile 12.6 s against 16.8 s), so a
+30-iteration cart-pole PPO run comes out about even. Numbers differ from the default's by float reordering.
 
 ``import wr2l_jax`` calls :func:`apply`. It adds the option to ``XLA_FLAGS`` only where it was measured and is known
 to exist: JAX on the CPU alone, jaxlib 0.10 (XLA aborts the process on a flag it does not know, and later jaxlibs
@@ -20,7 +20,7 @@ from __future__ import annotations
 import importlib.metadata
 import os
 
-from wr2l_jax.cpu_safety import backend_started, cpu_only
+from wr2l_jax.cpu_safety import backend_started, cpu_only, opted_out
 
 ENV = "WR2L_XLA_CPU_OPTIONS"  # "off" keeps XLA:CPU's own defaults
 OPTION = "--xla_cpu_use_fusion_emitters"
@@ -39,7 +39,7 @@ def apply() -> str | None:
     """Add ``--xla_cpu_use_fusion_emitters=false`` to ``XLA_FLAGS`` where the module docstring says; returns the
     flag added, or None if nothing was done. Idempotent."""
     flags = os.environ.get("XLA_FLAGS", "")
-    if os.environ.get(ENV, "").strip().lower() in ("off", "0", "false") or OPTION in flags:
+    if opted_out(ENV) or OPTION in flags:
         return None
     if not cpu_only() or _jaxlib_release() != MEASURED_JAXLIB or backend_started():
         return None

@@ -151,7 +151,7 @@ class MjxTask(Task):
         accelerations) stay zero until the first step, whose own ``forward`` computes them from ``qpos``, ``qvel``
         and the zero warm start alone. Every observation, reward and termination of these tasks reads ``qpos`` and
         ``qvel`` only, so the episode is the same to the bit (``tests/test_mjx_tasks.py``), and a program that
-        resets worlds holds no copy of ``forward`` for it (about 13k of a hopper reset's 13.9k StableHLO ops).
+        resets worlds holds no copy of ``forward`` for it (12.6k of a hopper reset's 13.2k StableHLO ops).
         """
         data = mjx.make_data(model).replace(qpos=qpos, qvel=qvel)
         zero = jnp.zeros((), qpos.dtype)
