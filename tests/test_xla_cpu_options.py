@@ -56,3 +56,21 @@ def test_nothing_is_set_off_the_cpu_on_another_jaxlib_or_after_the_backend_start
     monkeypatch.delenv("XLA_FLAGS")
     monkeypatch.setattr(xla_cpu_options, "backend_started", lambda: True)
     assert xla_cpu_options.apply() is None
+
+
+def test_programs_that_run_once_compile_at_level_0_on_the_cpu_and_compute_the_same(monkeypatch):
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    options = xla_cpu_options.run_once_options()
+    assert options == {"xla_backend_optimization_level": 0}  # the suite computes on the CPU
+    x = jnp.linspace(-1.0, 1.0, 64).reshape(8, 8)
+    lowered = jax.jit(lambda a: jnp.tanh(a @ a.T).sum(axis=0)).lower(x)
+    a = np.asarray(x, np.float64)
+    truth = np.tanh(a @ a.T).sum(axis=0)
+    # float32 over 8 terms of size <= 1 (the levels differ by float reordering, a few ulps of 1)
+    for compiled in (lowered.compile(compiler_options=options), lowered.compile()):
+        np.testing.assert_allclose(compiled(x), truth, atol=1e-6)
+    monkeypatch.setenv(xla_cpu_options.ENV, "off")
+    assert xla_cpu_options.run_once_options() == {}

@@ -13,6 +13,11 @@ cart-pole's paper-preset PPO chunk took 0.70 s a call against 0.38 s (its compil
 to exist: JAX on the CPU alone, jaxlib 0.10 (XLA aborts the process on a flag it does not know, and later jaxlibs
 are not measured here), ``XLA_FLAGS`` not naming the option already, ``WR2L_XLA_CPU_OPTIONS`` not ``off``, and
 JAX's backend not yet started (XLA reads ``XLA_FLAGS`` once, when it starts).
+
+Programs that run once (a run's ``init``: bucket, H0, probe set; its closing ball check) are compiled at LLVM
+optimisation level 0 on the CPU (:func:`run_once_options`): hopper's smoke init compiled in 69.9 s against 119.3 s
+and ran in 6.0 s against 2.2 s, the same H0 to float reordering (``docs/benchmarks.md``). Training chunks, which
+run many times, keep the default level.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from wr2l_jax.cpu_safety import backend_started, cpu_only, opted_out
 
 ENV = "WR2L_XLA_CPU_OPTIONS"  # "off" keeps XLA:CPU's own defaults
 OPTION = "--xla_cpu_use_fusion_emitters"
+RUN_ONCE = {"xla_backend_optimization_level": 0}  # compiler options of programs that run once, on the CPU
 MEASURED_JAXLIB = (0, 10)  # the jaxlib minor release these options were measured on
 
 
@@ -46,3 +52,11 @@ def apply() -> str | None:
     flag = f"{OPTION}=false"
     os.environ["XLA_FLAGS"] = f"{flags} {flag}".strip()
     return flag
+
+
+def run_once_options() -> dict[str, int]:
+    """XLA compiler options for a program that runs once (``jax.jit(f).lower(...).compile(compiler_options=...)``):
+    :data:`RUN_ONCE` where JAX computes on the CPU, ``{}`` elsewhere or with ``WR2L_XLA_CPU_OPTIONS=off``."""
+    import jax
+
+    return dict(RUN_ONCE) if jax.default_backend() == "cpu" and not opted_out(ENV) else {}

@@ -57,6 +57,7 @@ from wr2l_jax.train.hooks import (
 from wr2l_jax.train.plots import plot_run
 from wr2l_jax.train.run_dir import RunDir, restore_checkpoint
 from wr2l_jax.train.trainer import Trainer, TrainerState, make_train
+from wr2l_jax.xla_cpu_options import run_once_options
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -277,7 +278,8 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, prog
         f"resetting {config.ppo.static.num_envs} worlds"
     )
     with phase(what, progress, short=f"{config.algo} {config.env}: initialising"):
-        init = interruptible(jax.jit(vectorize(trainer.init)).lower(keys, epsilons).compile)
+        lowered = jax.jit(vectorize(trainer.init)).lower(keys, epsilons)
+        init = interruptible(functools.partial(lowered.compile, compiler_options=run_once_options()))
         return interruptible(_ready, init, keys, epsilons)
 
 
@@ -417,7 +419,9 @@ def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize,
     keys = _stack([held_out_key(trainer, c.seed) for c in configs])
     what = "measuring W at the worst case on a held-out bucket, and how far the measured ball reaches"
     with phase(what, progress, short="measuring the ball"):
-        checks = interruptible(_ready, jax.jit(vectorize(functools.partial(ball_check, trainer))), state, keys)
+        lowered = jax.jit(vectorize(functools.partial(ball_check, trainer))).lower(state, keys)
+        check = interruptible(functools.partial(lowered.compile, compiler_options=run_once_options()))
+        checks = interruptible(_ready, check, state, keys)
     return _unstack(jax.device_get(checks), n)
 
 
