@@ -19,6 +19,7 @@ LAYERS = [
         "cpu_safety",
         "xla_cpu_options",
         "progress",
+        "traced",
     },
     {"coords", "estimators"},
     {"wasserstein", "episodes", "adversary", "ball_reach", "learner"},

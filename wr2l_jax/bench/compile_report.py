@@ -9,7 +9,8 @@ chunk; the WR²L training chunk; one evaluation chunk) is lowered with ``jax.jit
   marks it), the thing compile time grows with on MJX tasks;
 - ``while_loops`` and ``solver_calls`` (LAPACK/cuSOLVER kernels: Cholesky, LU, eigh; the batched ones are
   what XLA:CPU's pool can deadlock on, :mod:`wr2l_jax.cpu_safety`), after inlining;
-- ``lower_s`` and ``compile_s``: seconds to trace-and-lower and to compile, with JAX's persistent cache off.
+- ``lower_s`` and ``compile_s``: seconds to trace-and-lower (JAX's trace caches cleared first) and to compile,
+  with JAX's persistent cache off; ``init`` compiles at the options a run gives it (``compiler_options``).
 
 It runs on whatever device JAX finds, the CPU included, so a change to a jitted program is measured where it is
 made. ``wr2l bench --compile ENV`` prints it and writes ``compile.json``.
@@ -26,7 +27,8 @@ from typing import Any, NamedTuple
 
 import jax
 
-from wr2l_jax.envs.mjx_tasks import MJX_STEP_NAME, counting_physics_steps
+from wr2l_jax.envs.mjx_tasks import MJX_STEP_NAME
+from wr2l_jax.xla_cpu_options import run_once_options
 
 _FUNC = re.compile(r"^\s*func\.func (?:public |private )?@([\w.$-]+)\(")
 _CALL = re.compile(r"\bcall @([\w.$-]+)\(")
@@ -112,9 +114,11 @@ def measure(
 ) -> ProgramReport:
     """Lower ``jax.jit(fn)(*args)``, count it, and (with ``compile``) compile it cold, with XLA's
     ``compiler_options`` (``{"xla_gpu_autotune_level": 0}``: the levers of the compile table) where given."""
+    # Cold traces too: functions traced once per process (wr2l_jax.traced) would otherwise reuse the traces of
+    # the rows before (and of building the arguments' shapes).
+    jax.clear_caches()
     t0 = time.perf_counter()
-    with counting_physics_steps():
-        lowered = jax.jit(fn).lower(*args)
+    lowered = jax.jit(fn).lower(*args)
     lower_s = time.perf_counter() - t0
     size = program_size(lowered.as_text())
     compile_s = None
@@ -207,7 +211,10 @@ def run_report(
         if key not in programs:
             continue
         print(f"[compile report] {name}: lowering{' and compiling' if compile else ''} ...", flush=True)
-        document["programs"].append(measure(name, fn, args, compile, compiler_options).as_dict())
+        # As a run compiles it: init runs once, at the options of wr2l_jax.xla_cpu_options.run_once_options.
+        options = {**(run_once_options() if key == "init" else {}), **(compiler_options or {})}
+        row = measure(name, fn, args, compile, options).as_dict()
+        document["programs"].append({**row, "compiler_options": options})
         if on_row is not None:
             on_row(document)
     return document

@@ -11,11 +11,8 @@ the pendulum) step through :func:`wr2l_jax.envs.rk4.rolled_rk4_step`: MJX's numb
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import dataclasses
 import os
-from collections.abc import Iterator
 
 import gymnasium
 import jax
@@ -26,6 +23,7 @@ from wr2l_jax.envs._mjx import mjx
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.mjx_params import TaskParams, build_spec
 from wr2l_jax.envs.rk4 import rolled_rk4_step, supports_rolled_rk4
+from wr2l_jax.traced import traced_once
 
 ASSETS = os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets")
 
@@ -53,33 +51,9 @@ PROFILES = {
     ),
 }
 DEFAULT_PROFILE = "fast"
-# While the compile report counts (:func:`counting_physics_steps`), the physics step is traced as its own jitted
-# function named MJX_STEP_NAME, so each copy of it in a program is visible by name (XLA inlines every call site).
-# Otherwise it is plain ``mjx.step``: a module-level jitted step shared across traces reused a lowering made under
-# another x64 setting (a dtype mismatch in the suite), so the marker exists only for the report.
+# The physics step is traced once per task (:mod:`wr2l_jax.traced`) under this name, so each copy of it in a program
+# is visible by name in StableHLO, where the compile report counts them (XLA inlines every call site).
 MJX_STEP_NAME = "mjx_physics_step"
-_COUNTING = contextvars.ContextVar("counting_physics_steps", default=False)
-
-
-@contextlib.contextmanager
-def counting_physics_steps() -> Iterator[None]:
-    """Within the block, traced physics steps carry the name :data:`MJX_STEP_NAME` (same numbers, same program)."""
-    token = _COUNTING.set(True)
-    try:
-        yield
-    finally:
-        _COUNTING.reset(token)
-
-
-def _physics_step(step):
-    """``step`` (``(model, data) -> data``), named for the compile report while it counts."""
-    if not _COUNTING.get():
-        return step
-
-    def mjx_physics_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:  # a fresh function: no shared trace cache
-        return step(model, data)
-
-    return jax.jit(mjx_physics_step)
 
 
 def set_profile(m: mujoco.MjModel, profile: str) -> mujoco.MjModel:
@@ -185,7 +159,7 @@ class MjxTask(Task):
     def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> mjx.Data:
         """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``)."""
         data = data.replace(ctrl=action.astype(data.ctrl.dtype))
-        step = _physics_step(self.physics_step)
+        step = traced_once(self, MJX_STEP_NAME, self.physics_step)
         return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: step(model, d), data)
 
     def state_vector(self, state: EnvState) -> jax.Array:

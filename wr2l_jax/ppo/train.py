@@ -27,6 +27,7 @@ from wr2l_jax.ppo.normalization import init_stats, update_stats
 from wr2l_jax.ppo.rollout import PolicyFn, PolicyStep, Rollout, Transition, ValueFn
 from wr2l_jax.ppo.state import PPOState, make_optimizer, network_input
 from wr2l_jax.ppo.update import UpdateFn, make_ppo_update
+from wr2l_jax.traced import traced_once
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,14 +136,16 @@ class PPO(Learner[PPOState]):
         that ended in this rollout, NaN if none), ``episode_length``, ``episodes``, the loss terms, ``entropy``,
         ``approx_kl``, ``clip_fraction``, ``grad_norm``, ``learning_rate``, ``env_steps``, ``stopped``.
         """
-        shapes = jax.eval_shape(self._active_iteration, state, model, key)[1]
+        # Traced once for both its output's shapes and the branch that runs it.
+        active = traced_once(self, "ppo_iteration", self._active_iteration)
+        shapes = jax.eval_shape(active, state, model, key)[1]
 
         def frozen(state: PPOState) -> tuple[PPOState, dict]:
             kept = {"episodes": jnp.zeros((), shapes["episodes"].dtype), "env_steps": state.env_steps}
             metrics = {k: jnp.full(s.shape, jnp.nan, s.dtype) for k, s in shapes.items() if k not in (*kept, "stopped")}
             return state, {**metrics, **kept, "stopped": state.stopped}
 
-        return jax.lax.cond(state.stopped, frozen, lambda s: self._active_iteration(s, model, key), state)
+        return jax.lax.cond(state.stopped, frozen, lambda s: active(s, model, key), state)
 
 
 def make_ppo(config: PPOConfig, task: Task, model_axes: Any = None) -> PPO:
