@@ -27,8 +27,6 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from flax import struct
-from ott.geometry import pointcloud
-from ott.tools import unreg
 
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs.base import EnvState, Task
@@ -173,6 +171,11 @@ def _psd_sqrt(matrix: jax.Array) -> jax.Array:
 
 def empirical_w2_squared(samples1: jax.Array, samples2: jax.Array) -> jax.Array:
     """``[]`` exact W2² between two uniform empirical measures of ``[m, n]`` samples each (ott-jax optimal matching)."""
+    # Imported here: importing ott-jax (and the jaxopt and scipy.stats it pulls in) took longer than importing jax
+    # itself, on every start of the CLI, for the one estimator that uses it.
+    from ott.geometry import pointcloud
+    from ott.tools import unreg
+
     cost, _ = unreg.hungarian(pointcloud.PointCloud(samples1, samples2))
     return cost
 

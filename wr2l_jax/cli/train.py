@@ -113,8 +113,8 @@ def format_summary(summary: dict, out: str) -> str:
             f"{summary['algo']} on {summary['env']}: {summary['outer_iterations']} outer iterations, "
             f"{summary['env_steps']:,} env steps",
             f"return at φ0 {_number(summary['return_nominal'])}, at the worst case {worst}",
-            f"wall-clock {summary['wall_clock_s']:.1f} s (compile {summary['compile_s']:.1f} s, training "
-            f"{summary['wall_clock_train_s']:.1f} s)",
+            f"wall-clock {summary['wall_clock_s']:.1f} s (compiling the training chunk {summary['compile_s']:.1f} s, "
+            f"training {summary['wall_clock_train_s']:.1f} s)",
             f"run directory: {os.path.abspath(out)}",
         ]
     )
