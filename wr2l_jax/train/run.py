@@ -267,6 +267,13 @@ def _ready(fn, *args):
     return jax.block_until_ready(fn(*args))
 
 
+def _compiled_once(fn, *args):
+    """``jax.jit(fn)`` compiled for ``args`` as a program that runs once (``run_once_options``: on the CPU, XLA's
+    LLVM level 0)."""
+    lowered = jax.jit(fn).lower(*args)
+    return interruptible(functools.partial(lowered.compile, compiler_options=run_once_options()))
+
+
 def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, progress: bool):
     """The stacked initial TrainerState of the runs: bucket, H0 and the PPO worlds' resets."""
     config, n = configs[0], len(configs)
@@ -278,8 +285,7 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, prog
         f"resetting {config.ppo.static.num_envs} worlds"
     )
     with phase(what, progress, short=f"{config.algo} {config.env}: initialising"):
-        lowered = jax.jit(vectorize(trainer.init)).lower(keys, epsilons)
-        init = interruptible(functools.partial(lowered.compile, compiler_options=run_once_options()))
+        init = _compiled_once(vectorize(trainer.init), keys, epsilons)
         return interruptible(_ready, init, keys, epsilons)
 
 
@@ -419,8 +425,7 @@ def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize,
     keys = _stack([held_out_key(trainer, c.seed) for c in configs])
     what = "measuring W at the worst case on a held-out bucket, and how far the measured ball reaches"
     with phase(what, progress, short="measuring the ball"):
-        lowered = jax.jit(vectorize(functools.partial(ball_check, trainer))).lower(state, keys)
-        check = interruptible(functools.partial(lowered.compile, compiler_options=run_once_options()))
+        check = _compiled_once(vectorize(functools.partial(ball_check, trainer)), state, keys)
         checks = interruptible(_ready, check, state, keys)
     return _unstack(jax.device_get(checks), n)
 
