@@ -66,3 +66,25 @@ def test_compiler_options_are_parsed_and_reach_xla():
     assert report.compile_s is not None and report.size.ops >= 1
     with pytest.raises(Exception, match="xla_no_such_option"):
         measure("sin", jnp.sin, (x,), compiler_options={"xla_no_such_option": 1})
+
+
+def test_the_report_compiles_init_as_a_run_does_and_names_each_rows_options():
+    """The report's rows are the programs ``--programs`` names, in its order of rows; init (which a run compiles at
+    :func:`~wr2l_jax.xla_cpu_options.run_once_options`) records those options, a training chunk only the user's."""
+    import pytest
+
+    from wr2l_jax.bench.compile_report import PROGRAMS, run_report, training_programs
+    from wr2l_jax.xla_cpu_options import run_once_options
+
+    assert [p.key for p in training_programs("cartpole")] == list(PROGRAMS)
+    rows = []
+    document = run_report(
+        "cartpole", compile=False, programs=("ppo", "init"), compiler_options={"xla_x": 1}, on_row=rows.append
+    )
+    names = [row["name"] for row in document["programs"]]
+    assert names[0].startswith("init") and names[1] == "PPO chunk" and len(rows) == 2
+    assert document["programs"][0]["compiler_options"] == {**run_once_options(), "xla_x": 1}
+    assert document["programs"][1]["compiler_options"] == {"xla_x": 1}
+    assert all(row["compile_s"] is None and row["ops"] > 0 for row in document["programs"])
+    with pytest.raises(ValueError, match="evalution: unknown; allowed: init, ppo, wr2l, evaluation"):
+        run_report("cartpole", compile=False, programs=("evalution",))

@@ -147,10 +147,21 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list[tuple[str, Callable, tuple]]:
-    """``(name, fn, args)`` of every program a run of ``env`` compiles: WR²L's ``init``, the PPO baseline's and
-    WR²L's training chunks, and one evaluation chunk (Fig. 5's random systems). Arguments are shapes
-    (``jax.ShapeDtypeStruct``), so nothing is simulated to build them."""
+class Program(NamedTuple):
+    """One row of the report: ``fn(*args)`` as a run compiles it (``runs_once``: at
+    :func:`~wr2l_jax.xla_cpu_options.run_once_options`, as a run's ``init`` is)."""
+
+    key: str  # as ``--programs`` names it
+    name: str
+    fn: Callable
+    args: tuple
+    runs_once: bool = False
+
+
+def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list[Program]:
+    """Every program a run of ``env`` compiles: WR²L's ``init``, the PPO baseline's and WR²L's training chunks,
+    and one evaluation chunk (Fig. 5's random systems). Arguments are shapes (``jax.ShapeDtypeStruct``), so
+    nothing is simulated to build them."""
     from wr2l_jax.evaluation import Evaluator, deterministic_act, random_systems
     from wr2l_jax.evaluation.core import chunk_size_for
     from wr2l_jax.train.config import preset
@@ -168,10 +179,11 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     chunk = chunk_size_for(len(systems) + 1, episodes)
     phis = jax.ShapeDtypeStruct((chunk, systems.parameterization.size), jax.numpy.result_type(float))
     return [
-        ("init (bucket, H0, PPO state)", wr2l.init, (key,)),
-        ("PPO chunk", ppo.train_chunk, (ppo_state,)),
-        ("WR²L chunk", wr2l.train_chunk, (wr2l_state,)),
-        (
+        Program("init", "init (bucket, H0, PPO state)", wr2l.init, (key,), runs_once=True),
+        Program("ppo", "PPO chunk", ppo.train_chunk, (ppo_state,)),
+        Program("wr2l", "WR²L chunk", wr2l.train_chunk, (wr2l_state,)),
+        Program(
+            "evaluation",
             f"evaluation chunk ({chunk} systems × {episodes} episodes)",
             evaluator._episodes,
             (wr2l_state.learner, phis, key),
@@ -207,13 +219,12 @@ def run_report(
         "compiler_options": dict(compiler_options or {}),
         "programs": [],
     }
-    for key, (name, fn, args) in zip(PROGRAMS, training_programs(env, preset_name), strict=True):
-        if key not in programs:
+    for program in training_programs(env, preset_name):
+        if program.key not in programs:
             continue
-        print(f"[compile report] {name}: lowering{' and compiling' if compile else ''} ...", flush=True)
-        # As a run compiles it: init runs once, at the options of wr2l_jax.xla_cpu_options.run_once_options.
-        options = {**(run_once_options() if key == "init" else {}), **(compiler_options or {})}
-        row = measure(name, fn, args, compile, options).as_dict()
+        print(f"[compile report] {program.name}: lowering{' and compiling' if compile else ''} ...", flush=True)
+        options = {**(run_once_options() if program.runs_once else {}), **(compiler_options or {})}
+        row = measure(program.name, program.fn, program.args, compile, options).as_dict()
         document["programs"].append({**row, "compiler_options": options})
         if on_row is not None:
             on_row(document)
