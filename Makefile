@@ -44,12 +44,20 @@ check-latest: $(UV)
 device-wheels: $(UV)
 	UV=$(UV) bash .ci/device_wheels.sh
 
+PYTEST := JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2
+RUN_BOUND := slow or compute_bound
+# Two passes (tests/conftest.py): the tests that run far longer than they compile, at XLA's default optimisation
+# level; then the rest at level 0, which compiles about twice as fast. A pass that selects nothing (exit 5) is fine.
 test: $(STAMP)
-	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile --durations=25 tests $(ARGS)
+	WR2L_TEST_XLA_LEVEL=default $(PYTEST) --dist load -m "$(RUN_BOUND)" --durations=10 tests $(ARGS); \
+	  rc=$$?; [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc
+	$(PYTEST) --dist loadfile -m "not ($(RUN_BOUND))" --durations=25 tests $(ARGS); \
+	  rc=$$?; [ $$rc -eq 0 ] || [ $$rc -eq 5 ] || exit $$rc
 
-# A contributor's loop: the suite less the learning tests (marked slow), which CI's `make test` runs.
+# A contributor's loop: the suite less the learning tests (marked slow), which CI's `make test` runs; one pass at
+# level 0.
 test-fast: $(STAMP)
-	JAX_PLATFORMS=cpu JAX_DEFAULT_MATMUL_PRECISION=highest $(PY) -m pytest -q -n 2 --dist loadfile -m "not slow" tests $(ARGS)
+	$(PYTEST) --dist loadfile -m "not slow" tests $(ARGS)
 
 train: $(STAMP)
 	$(VENV)/bin/wr2l train --env $(ENV) $(ARGS)

@@ -1,4 +1,5 @@
-"""Shared test settings: CPU, full-precision matmuls, and one persistent compilation cache per test run.
+"""Shared test settings: CPU, full-precision matmuls, XLA:CPU's LLVM level 0, and one persistent compilation cache
+per test run.
 
 The cache lives in a fresh directory that the run's workers share (they inherit this process's environment) and
 that is removed when the run ends: a program that several tests compile is compiled once, and no run reads what
@@ -25,6 +26,15 @@ if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {_cores[int(_worker[2:]) % len(_cores)]})
 if "--xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+# Most tests compile far more than they run: at LLVM's level 0 the docs' API examples took 141 s against 282 s on
+# one core (docs/benchmarks.md), the programs computing the same numbers up to float reordering. The tests that run
+# far longer than they compile (markers `slow`, `compute_bound`) ran 3-4x slower there, so `make test` runs them in a
+# pass of their own with WR2L_TEST_XLA_LEVEL=default (XLA's own level). Users' programs keep XLA's default level
+# except those that run once (wr2l_jax.xla_cpu_options).
+_xla_level = os.environ.get("WR2L_TEST_XLA_LEVEL", "0")
+if _xla_level != "default" and "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    _level = f"--xla_backend_optimization_level={_xla_level}"
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_level}".strip()
 if "WR2L_COMPILE_CACHE" not in os.environ:
     os.environ["WR2L_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="wr2l-test-xla-")
     os.environ["WR2L_TEST_CACHE_OWNER"] = str(os.getpid())

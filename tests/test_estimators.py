@@ -86,13 +86,16 @@ def test_hessian_estimate_is_symmetric_and_variance_reduction_helps():
 
 
 def test_the_opt_in_relative_floor_raises_the_small_eigenvalues_to_a_fraction_of_the_largest():
-    q, _ = jnp.linalg.qr(jax.random.normal(jax.random.PRNGKey(1), (4, 4)))
-    eigenvalues = jnp.array([2.0, 0.5, -0.1, 1e-6])
-    pd = make_positive_definite((q * eigenvalues) @ q.T, relative_floor=1e-3)
-    floored = jnp.linalg.eigvalsh(pd.matrix)
-    np.testing.assert_allclose(np.sort(floored), [2e-3, 2e-3, 0.5, 2.0], rtol=1e-4)
-    np.testing.assert_allclose(pd.inverse @ pd.matrix, jnp.eye(4), atol=1e-4)
-    assert int(pd.num_floored) == 2
+    # In float64: the floored matrix's condition number is 1,000, so in float32 inverse @ matrix is only good to
+    # about 1,000 float32 epsilons (1.2e-4), and its last digits depend on how XLA orders the sums.
+    with jax.enable_x64(True):
+        q, _ = jnp.linalg.qr(jax.random.normal(jax.random.PRNGKey(1), (4, 4), jnp.float64))
+        eigenvalues = jnp.array([2.0, 0.5, -0.1, 1e-6], jnp.float64)
+        pd = make_positive_definite((q * eigenvalues) @ q.T, relative_floor=1e-3)
+        floored = jnp.linalg.eigvalsh(pd.matrix)
+        np.testing.assert_allclose(np.sort(floored), [2e-3, 2e-3, 0.5, 2.0], rtol=1e-10)
+        np.testing.assert_allclose(pd.inverse @ pd.matrix, np.eye(4), atol=1e-10)
+        assert int(pd.num_floored) == 2
     # A well-conditioned positive-definite input passes through unchanged.
     np.testing.assert_allclose(make_positive_definite(A).matrix, A, atol=1e-5)
 

@@ -27,10 +27,11 @@ from wr2l_jax.train.config import preset
 from wr2l_jax.train.run import train_run
 from wr2l_jax.transfer import gym_episodes, mjx_episodes
 
-# 40 PPO iterations (41k steps, ~15 s): returns of ~240 of 500 that vary from episode to episode, so the comparison
-# of the two simulators' returns has noise to be judged against.
+# 20 PPO iterations (20k steps): returns of ~180-215 of 500 that vary from episode to episode (std 9-14 over 30),
+# so the comparison of the two simulators' returns has noise to be judged against. After 40, a policy may balance
+# every episode to the limit, as it did where XLA ordered its sums differently (docs/benchmarks.md).
 CARTPOLE = preset(
-    "cartpole", "smoke", algo="ppo", outer_iterations=1, ppo_iterations=40, chunk=1, ppo=default_config("cartpole")
+    "cartpole", "smoke", algo="ppo", outer_iterations=1, ppo_iterations=20, chunk=1, ppo=default_config("cartpole")
 )
 EPISODES = 30
 

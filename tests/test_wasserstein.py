@@ -52,6 +52,7 @@ def test_zero_order_h0_matches_autodiff_on_cartpole(cartpole):
     assert float(jnp.linalg.norm(estimate - exact) / jnp.linalg.norm(exact)) < 0.1, (estimate, exact)
 
 
+@pytest.mark.compute_bound  # Sinkhorn's iterations: 66 s at XLA's level 0 on one core
 def test_empirical_w2_of_gaussian_samples_matches_the_closed_form():
     m1, m2 = jnp.array([0.0, 0.0]), jnp.array([1.5, -1.0])
     c1, c2 = jnp.array([[1.0, 0.3], [0.3, 0.5]]), jnp.array([[0.4, -0.1], [-0.1, 1.2]])
