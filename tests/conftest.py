@@ -24,17 +24,24 @@ if hasattr(os, "sched_setaffinity"):
     if _worker.startswith("gw"):
         _cores = [int(c) for c in os.environ["WR2L_TEST_CORES"].split(",")]
         os.sched_setaffinity(0, {_cores[int(_worker[2:]) % len(_cores)]})
-if "--xla_cpu_multi_thread_eigen" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_multi_thread_eigen=false").strip()
+
+
+def _default_xla_flag(option: str, value: str) -> None:
+    """``--option=value`` added to ``XLA_FLAGS`` unless the caller's flags name ``option`` already."""
+    flags = os.environ.get("XLA_FLAGS", "")
+    if f"--{option}" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} --{option}={value}".strip()
+
+
+_default_xla_flag("xla_cpu_multi_thread_eigen", "false")
 # Most tests compile far more than they run: at LLVM's level 0 the docs' API examples took 141 s against 282 s on
 # one core (docs/benchmarks.md), the programs computing the same numbers up to float reordering. The tests that run
 # far longer than they compile (markers `slow`, `compute_bound`) ran 3-4x slower there, so `make test` runs them in a
 # pass of their own with WR2L_TEST_XLA_LEVEL=default (XLA's own level). Users' programs keep XLA's default level
 # except those that run once (wr2l_jax.xla_cpu_options).
 _xla_level = os.environ.get("WR2L_TEST_XLA_LEVEL", "0")
-if _xla_level != "default" and "--xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-    _level = f"--xla_backend_optimization_level={_xla_level}"
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_level}".strip()
+if _xla_level != "default":
+    _default_xla_flag("xla_backend_optimization_level", _xla_level)
 if "WR2L_COMPILE_CACHE" not in os.environ:
     os.environ["WR2L_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="wr2l-test-xla-")
     os.environ["WR2L_TEST_CACHE_OWNER"] = str(os.getpid())
