@@ -22,10 +22,12 @@ the current point competes with K points on the ball's surface (its semi-axis en
 batched evaluation before the first iteration, and the worst starts the iterations (K = 0 is the paper's Phase I).
 A :class:`Survey` of further points (a fixed probe set, the policy's return at φ0) rides in that batch.
 
-The trainer calls :func:`phase_one` (one ``lax.while_loop`` over batched evaluations, every J evaluation of it
-through one vmapped call and every W measurement through one bisection loop, so a compiled program holds one
-copy of each rollout) or :func:`adversary_step` inside ``jit``, with ``J(x, key) -> []`` closed over the current
-policy (see :func:`wr2l_jax.episodes.return_objective`).
+:func:`phase_one` is one ``lax.while_loop`` over passes: each pass is a batched J evaluation of
+:func:`evaluation_width` points or one W probe of a bisection, so a program holds one copy of J's rollout and one
+of W's bucket simulation. Call it (or :func:`adversary_step`) inside ``jit`` with ``J(x, key) -> []`` closed over
+the current policy (see :func:`wr2l_jax.episodes.return_objective`). The trainer calls :func:`phase_one_passes`
+with its own :data:`Simulate` (:func:`wr2l_jax.train.passes.phase_one_simulator`), which runs both kinds of
+pass through one loop of one batched step: one copy of the simulator in all.
 """
 
 from __future__ import annotations
@@ -255,38 +257,6 @@ def search_direction(grad: jax.Array, x: jax.Array, ball: WassersteinBall, epsil
     return box_constrained_target(grad, ball, epsilon) - x
 
 
-def _probe(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon, max_probes) -> tuple[jax.Array, ...]:
-    """``([] t, [] W(x + p))``: the largest ``t ∈ [0, 1]`` found with ``W(x + t·p) ≤ ε`` in at most ``max_probes``
-    measurements (traced: 1 measures ``x + p`` alone), and W at the first probe, ``x + p``. The full step is probed
-    first; then bisection keeps the feasible end. One ``while_loop``, one bucket simulation per probe."""
-
-    def unresolved(carry):
-        i, low, high, _ = carry
-        return (i < max_probes) & (low < high)
-
-    def probe(carry):
-        i, low, high, first = carry
-        t = jnp.where(i == 0, 1.0, 0.5 * (low + high)).astype(x.dtype)
-        w = wasserstein(x + t * direction)
-        feasible = w <= epsilon
-        first = jnp.where(i == 0, w.astype(x.dtype), first)
-        return i + 1, jnp.where(feasible, t, low), jnp.where(feasible, high, t), first
-
-    zero, one, nan = jnp.zeros((), x.dtype), jnp.ones((), x.dtype), jnp.full((), jnp.nan, x.dtype)
-    _, low, _, first = jax.lax.while_loop(unresolved, probe, (jnp.zeros((), jnp.int32), zero, one, nan))
-    return low, first
-
-
-def feasible_fraction(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon, max_halvings: int):
-    """``[]`` the largest t ∈ [0, 1] found with ``W(x + t·p) ≤ ε``, ``x`` and ``p`` ``[d]``.
-
-    The full step is probed first (t = 1 when it is feasible: one W evaluation); otherwise ``max_halvings`` rounds
-    of bisection keep the feasible end, so the returned t has been measured feasible. ``W(x) ≤ ε`` is assumed
-    (t = 0); a probe whose W is NaN counts as infeasible.
-    """
-    return _probe(wasserstein, x, direction, epsilon, max_halvings + 1)[0]
-
-
 def ball_metric(ball: WassersteinBall, epsilon) -> jax.Array:
     """``[d, d]`` L = √(2ε)·H0^{-1/2}: maps the unit sphere onto the ellipsoid's surface (ε floored at 1e-12 so L
     stays invertible; at ε = 0 the target is the center anyway)."""
@@ -399,35 +369,157 @@ class Survey(NamedTuple):
     deterministic: jax.Array | None = None
 
 
+class Pass(NamedTuple):
+    """One simulation of Phase I's loop: J at ``points`` (``measure`` false) or W at ``at`` (``measure`` true).
+
+    Attributes:
+      points: ``[width, d]`` normalised parameters (:func:`evaluation_width`).
+      keys: ``[width, ...]`` one episode key per point.
+      deterministic: ``[width]`` bool, the policy's mode at a point rather than a sample.
+      measure: ``[]`` bool.
+      at: ``[d]`` where W is measured.
+    """
+
+    points: jax.Array
+    keys: jax.Array
+    deterministic: jax.Array
+    measure: jax.Array
+    at: jax.Array
+
+
+class PassResult(NamedTuple):
+    """What a :class:`Pass` simulated: ``values`` ``[width]`` J at its points, ``wasserstein`` ``[]`` W at its
+    ``at`` (each meaningful only for its kind of pass)."""
+
+    values: jax.Array
+    wasserstein: jax.Array
+
+
+Simulate = Callable[[Pass], PassResult]
+
+
+def closure_passes(objective: Objective, wasserstein: Constraint | None, with_modes: bool) -> Simulate:
+    """A :data:`Simulate` from ``J(x, key[, deterministic]) -> []`` (vmapped over a pass's points) and ``W(x) -> []``
+    (``None``: no pass measures). The two are branches of a ``cond``, each with its own copy of whatever they
+    simulate; a caller that wants one copy writes its own (:func:`wr2l_jax.train.passes.phase_one_simulator`)."""
+
+    def evaluate(p: Pass) -> PassResult:
+        args = (shard_batch(p.points), p.keys) + ((p.deterministic,) if with_modes else ())
+        values = jax.vmap(objective)(*args)
+        return PassResult(values, jnp.full((), jnp.nan, values.dtype))
+
+    if wasserstein is None:
+        return evaluate
+
+    def measure(p: Pass) -> PassResult:
+        w = wasserstein(p.at).astype(p.points.dtype)
+        return PassResult(jnp.full(p.points.shape[:1], jnp.nan, w.dtype), w)
+
+    return lambda p: jax.lax.cond(p.measure, measure, evaluate, p)
+
+
 _SURVEY, _GRADIENT, _LINE_SEARCH = 0, 1, 2
 
 
+class _Probe(NamedTuple):
+    """A W measurement in progress: the largest ``t ∈ [0, 1]`` with ``W(origin + t·direction) ≤ ε`` within
+    ``budget`` probes (the full step first, then bisection keeping the feasible end), and W at the full step."""
+
+    origin: jax.Array  # [d]
+    direction: jax.Array  # [d]
+    budget: jax.Array  # int32 probes allowed (0: nothing to measure)
+    done: jax.Array  # int32 probes taken
+    low: jax.Array  # the largest t measured feasible
+    high: jax.Array  # the smallest t measured infeasible (1 before any)
+    first: jax.Array  # W at the full step (NaN before it)
+    after: jax.Array  # int32 the kind of evaluation that asked for it
+    shorten: jax.Array  # bool: hold the step (or the start) to the measured ball
+    from_center: jax.Array  # bool: along the chosen start's ray from the center
+
+
+def _start_probe(origin, direction, budget, after, shorten, from_center) -> _Probe:
+    dtype = origin.dtype
+    zero, one, nan = jnp.zeros((), dtype), jnp.ones((), dtype), jnp.full((), jnp.nan, dtype)
+    return _Probe(origin, direction, budget, jnp.zeros((), jnp.int32), zero, one, nan, after, shorten, from_center)
+
+
+def _probing(p: _Probe) -> jax.Array:
+    return (p.done < p.budget) & (p.low < p.high)
+
+
+def _spending(p: _Probe) -> jax.Array:
+    """Phase I's own measurements take their whole budget: once resolved (``low == high``) a probe measures a point
+    already measured feasible and changes nothing, and every measurement of a kind takes the same number of passes,
+    so runs ``vmap``-ped together (seeds, radii) stay in step through the loop's passes."""
+    return p.done < p.budget
+
+
+def _probe_fraction(p: _Probe) -> jax.Array:
+    """``[]`` the t the next probe measures."""
+    return jnp.where(p.done == 0, 1.0, 0.5 * (p.low + p.high)).astype(p.origin.dtype)
+
+
+def _probed(p: _Probe, w: jax.Array, epsilon) -> _Probe:
+    """``p`` after W = ``w`` at :func:`_probe_fraction`; a NaN W counts as infeasible."""
+    t = _probe_fraction(p)
+    feasible = w <= epsilon
+    return p._replace(
+        done=p.done + 1,
+        low=jnp.where(feasible, t, p.low),
+        high=jnp.where(feasible, p.high, t),
+        first=jnp.where(p.done == 0, w.astype(p.first.dtype), p.first),
+    )
+
+
+def _probe(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon, max_probes) -> tuple[jax.Array, ...]:
+    """``([] t, [] W(x + p))``: the largest ``t ∈ [0, 1]`` found with ``W(x + t·p) ≤ ε`` in at most ``max_probes``
+    measurements (traced: 1 measures ``x + p`` alone), and W at the first probe, ``x + p``. The full step is probed
+    first; then bisection keeps the feasible end. One ``while_loop``, one bucket simulation per probe."""
+    false = jnp.zeros((), bool)
+    start = _start_probe(x, direction, jnp.asarray(max_probes, jnp.int32), jnp.zeros((), jnp.int32), false, false)
+    measure = lambda p: _probed(p, wasserstein(x + _probe_fraction(p) * direction), epsilon)
+    done = jax.lax.while_loop(_probing, measure, start)
+    return done.low, done.first
+
+
+def feasible_fraction(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon, max_halvings: int):
+    """``[]`` the largest t ∈ [0, 1] found with ``W(x + t·p) ≤ ε``, ``x`` and ``p`` ``[d]``.
+
+    The full step is probed first (t = 1 when it is feasible: one W evaluation); otherwise ``max_halvings`` rounds
+    of bisection keep the feasible end, so the returned t has been measured feasible. ``W(x) ≤ ε`` is assumed
+    (t = 0); a probe whose W is NaN counts as infeasible.
+    """
+    return _probe(wasserstein, x, direction, epsilon, max_halvings + 1)[0]
+
+
 class _Search(NamedTuple):
-    """The carry of Phase I's loop over batched evaluations (every field ``[]`` unless shaped)."""
+    """The carry of Phase I's loop over passes (every field ``[]`` unless shaped)."""
 
     state: AdversaryState
     direction: jax.Array  # [d] the step from state.x that the line search tries (shortened to the measured ball)
     slope: jax.Array  # gᵀ direction
     survey: jax.Array  # [passes · width] J at the survey's lanes
     evaluation: jax.Array  # int32 batched evaluations done
+    probe: _Probe  # the W measurement the next passes take, if any
 
 
 def _search(
-    objective: Objective,
+    simulate: Simulate,
+    measured: bool,
     ball: WassersteinBall,
     first: AdversaryState,
     iteration_key: Callable[[jax.Array], jax.Array],
     config: AdversaryConfig,
-    wasserstein: Constraint | None,
     constrain: bool,
     survey: Survey | None,
     until: jax.Array,
 ) -> AdversaryState:
-    """Phase I from ``first`` as one ``while_loop`` over batched evaluations of :func:`evaluation_width` points: the
-    survey's passes, then per iteration the gradient's samples and the line search's candidates. Each batch goes
-    through one vmapped call of ``objective`` and each W measurement through one :func:`_probe`, so the program
-    holds one copy of each rollout. Iterations stop at ``until`` or once ‖g‖ ≤ grad_tol; iteration ``j`` draws
-    its perturbations and its episode key (shared by its two passes) from ``iteration_key(j)``."""
+    """Phase I from ``first`` as one ``while_loop`` over passes, each one call of ``simulate``: a batched J
+    evaluation of :func:`evaluation_width` points (the survey's passes, then per iteration the gradient's samples
+    and the line search's candidates), or one W probe of the measurement that follows an evaluation (when
+    ``measured``), so a program holds one copy of whatever ``simulate`` simulates. Iterations stop at ``until`` or
+    once ‖g‖ ≤ grad_tol; iteration ``j`` draws its perturbations and its episode key (shared by its two
+    evaluations) from ``iteration_key(j)``."""
     x0 = first.x
     d, dtype = x0.shape[0], x0.dtype
     width = evaluation_width(config.grad_samples, config.num_step_sizes)
@@ -437,8 +529,8 @@ def _search(
         survey = Survey(jnp.zeros((0, d), dtype), jnp.zeros((0,) + episode_key0.shape, episode_key0.dtype))
     lanes_of_survey = survey.points.shape[0]
     passes = survey_passes(lanes_of_survey, config.starts, width)
-    with_modes = survey.deterministic is not None
-    survey_points, survey_keys, survey_modes = survey.points, survey.keys, survey.deterministic
+    survey_points, survey_keys = survey.points, survey.keys
+    survey_modes = jnp.zeros(lanes_of_survey, bool) if survey.deterministic is None else survey.deterministic
     if config.starts:
         candidates = boundary_candidates(ball, config.epsilon, jax.random.fold_in(grad_key0, 1), config.starts)
         survey_points = jnp.concatenate([survey_points, x0[None], candidates])
@@ -449,13 +541,7 @@ def _search(
     survey_keys = jnp.concatenate(
         [survey_keys, jnp.broadcast_to(episode_key0, (lanes - survey_keys.shape[0],) + episode_key0.shape)]
     )
-    if with_modes:
-        survey_modes = jnp.concatenate([survey_modes, jnp.zeros(lanes - survey_modes.shape[0], bool)])
-
-    def evaluate(points, keys, modes):
-        if with_modes:
-            return jax.vmap(objective)(shard_batch(points), keys, modes)
-        return jax.vmap(objective)(shard_batch(points), keys)
+    survey_modes = jnp.concatenate([survey_modes, jnp.zeros(lanes - survey_modes.shape[0], bool)])
 
     def after_survey(c: _Search, values: jax.Array) -> _Search:
         found = jax.lax.dynamic_update_slice(c.survey, values, (c.evaluation * width,))
@@ -492,31 +578,50 @@ def _search(
         )
         return c._replace(state=state)
 
-    def measure(c: _Search, kind: jax.Array) -> _Search:
+    def start_measuring(c: _Search, kind: jax.Array) -> _Search:
         # After the survey's last pass: hold the chosen start to the measured ball along its ray from the center.
         # After the gradient: shorten the direction to the measured ball. After the line search: W at the new x.
-        if wasserstein is None:
-            return c
         from_center = (kind == _SURVEY) & (c.evaluation == passes - 1) & bool(config.starts)
-        shorten = constrain & ((kind == _GRADIENT) | from_center)
-        origin = jnp.where(from_center, ball.center, c.state.x)
-        direction = jnp.where(kind == _LINE_SEARCH, 0.0, c.direction)
+        shorten = (kind == _GRADIENT) | from_center
+        shorten = shorten & (constrain and measured)
         probes = jnp.where(shorten, config.max_halvings + 1, jnp.where(kind == _LINE_SEARCH, 1, 0))
-        t, w = _probe(wasserstein, origin, direction, config.epsilon, probes)
-        t = jnp.where(shorten, t, 1.0)
-        state = c.state.replace(
-            x=jnp.where(from_center & shorten, ball.center + t * c.direction, c.state.x),
-            measured=jnp.where(kind == _LINE_SEARCH, w, c.state.measured),
+        probe = _start_probe(
+            origin=jnp.where(from_center, ball.center, c.state.x),
+            direction=jnp.where(kind == _LINE_SEARCH, 0.0, c.direction),
+            budget=(probes if measured else jnp.zeros_like(probes)).astype(jnp.int32),
+            after=kind.astype(jnp.int32),
+            shorten=shorten,
+            from_center=from_center,
         )
+        return c._replace(probe=probe)
+
+    def finish_measuring(c: _Search) -> _Search:
+        p = c.probe
+        t = jnp.where(p.shorten, p.low, 1.0)
+        state = c.state.replace(x=jnp.where(p.from_center & p.shorten, ball.center + t * c.direction, c.state.x))
+        if measured:
+            state = state.replace(measured=jnp.where(p.after == _LINE_SEARCH, p.first, state.measured))
         # The slope scales with the direction: Armijo's test is on the shortened step.
-        scale = jnp.where(kind == _GRADIENT, t, 1.0)
-        return c._replace(state=state, direction=c.direction * scale, slope=c.slope * scale)
+        scale = jnp.where(p.after == _GRADIENT, t, 1.0)
+        done = p._replace(budget=jnp.zeros_like(p.budget))
+        return c._replace(state=state, direction=c.direction * scale, slope=c.slope * scale, probe=done)
+
+    def finish_if_resolved(c: _Search) -> _Search:
+        return jax.lax.cond(_spending(c.probe), lambda c: c, finish_measuring, c)
+
+    def after_evaluation(c: _Search, kind, values, samples) -> _Search:
+        branches = (after_survey, lambda c, v: after_gradient(c, v, samples), after_line_search)
+        c = start_measuring(jax.lax.switch(kind, branches, c, values), kind)
+        return finish_if_resolved(c._replace(evaluation=c.evaluation + 1))
+
+    def after_probe(c: _Search, w: jax.Array) -> _Search:
+        return finish_if_resolved(c._replace(probe=_probed(c.probe, w, config.epsilon)))
 
     def running(c: _Search) -> jax.Array:
         in_survey = c.evaluation < passes
         mid_iteration = (c.evaluation - passes) % 2 == 1
         more = (c.state.iteration < until) & (c.state.grad_norm > config.grad_tol)
-        return in_survey | (~in_survey & (mid_iteration | more))
+        return _spending(c.probe) | in_survey | (~in_survey & (mid_iteration | more))
 
     def step(c: _Search) -> _Search:
         k = c.evaluation - passes
@@ -536,22 +641,26 @@ def _search(
             jax.lax.dynamic_slice_in_dim(survey_keys, chunk, width),
             jnp.broadcast_to(episode_key, (width,) + episode_key.shape),
         )
-        modes = None
-        if with_modes:
-            modes = (kind == _SURVEY) & jax.lax.dynamic_slice(survey_modes, (chunk,), (width,))
-        values = evaluate(points, keys, modes)
-        branches = (after_survey, lambda c, v: after_gradient(c, v, samples), after_line_search)
-        c = jax.lax.switch(kind, branches, c, values)
-        c = measure(c, kind)
-        return c._replace(evaluation=c.evaluation + 1)
+        modes = (kind == _SURVEY) & jax.lax.dynamic_slice(survey_modes, (chunk,), (width,))
+        measuring = _spending(c.probe)
+        at = c.probe.origin + _probe_fraction(c.probe) * c.probe.direction
+        result = simulate(Pass(points, keys, modes, measuring, at))
+        return jax.lax.cond(
+            measuring,
+            lambda c: after_probe(c, result.wasserstein),
+            lambda c: after_evaluation(c, kind, result.values, samples),
+            c,
+        )
 
     zero = jnp.zeros((), dtype)
+    false = jnp.zeros((), bool)
     start = _Search(
         state=first.replace(grad_norm=jnp.full((), jnp.inf, dtype)),
         direction=jnp.zeros_like(x0),
         slope=zero,
         survey=jnp.zeros(lanes, dtype),
         evaluation=jnp.zeros((), jnp.int32),
+        probe=_start_probe(x0, jnp.zeros_like(x0), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), false, false),
     )
     done = jax.lax.while_loop(running, step, start)
     return done.state.replace(
@@ -559,6 +668,10 @@ def _search(
         survey=done.survey[:lanes_of_survey],
         evaluations=first.evaluations + done.evaluation,
     )
+
+
+def _closures(objective: Objective, wasserstein: Constraint | None, survey: Survey | None) -> Simulate:
+    return closure_passes(objective, wasserstein, with_modes=survey is not None and survey.deterministic is not None)
 
 
 def adversary_step(
@@ -578,9 +691,9 @@ def adversary_step(
     iteration (common random numbers for the gradient and the line search). No step is taken when ‖g‖ ≤ grad_tol.
     Both evaluations go through one batched call of :func:`evaluation_width` points (see :func:`phase_one`).
     """
-    return _search(
-        objective, ball, state, lambda _: key, config, wasserstein, constrain, None, until=state.iteration + 1
-    )
+    simulate = _closures(objective, wasserstein, None)
+    measured = wasserstein is not None
+    return _search(simulate, measured, ball, state, lambda _: key, config, constrain, None, until=state.iteration + 1)
 
 
 def initial_state(x0: jax.Array, ball: WassersteinBall) -> AdversaryState:
@@ -618,24 +731,34 @@ def phase_one(
     measured ball along its ray from the center, starts the iterations (``K = 0``: the paper's Phase I from
     ``x0``). ``survey`` points are evaluated in the same batch; their returns are ``AdversaryState.survey``.
 
-    One ``lax.while_loop`` over batched evaluations (the survey's, then two per iteration); iteration ``j`` uses
-    ``fold_in(key, j)``. Returns the final state; ``state.x`` is the worst case found (normalised;
-    ``coords.to_physical`` maps it back).
+    One ``lax.while_loop`` over passes (the survey's evaluations, then two per iteration, each followed by the
+    W probes it needs); iteration ``j`` uses ``fold_in(key, j)``. Returns the final state; ``state.x`` is the worst
+    case found (normalised; ``coords.to_physical`` maps it back). :func:`phase_one_passes` is the same search
+    over a caller's own :data:`Simulate`.
     """
+    simulate = _closures(objective, wasserstein, survey)
+    return phase_one_passes(simulate, ball, x0, key, config, wasserstein is not None, constrain, survey)
+
+
+def phase_one_passes(
+    simulate: Simulate,
+    ball: WassersteinBall,
+    x0: jax.Array,
+    key: jax.Array,
+    config: AdversaryConfig,
+    measured: bool = True,
+    constrain: bool = True,
+    survey: Survey | None = None,
+) -> AdversaryState:
+    """:func:`phase_one` with every J evaluation and W probe a :class:`Pass` of ``simulate`` (``measured``: W is
+    measured, and with ``constrain`` it bounds the steps), for a caller that simulates both in one loop (one copy
+    of the step in its program: :func:`wr2l_jax.train.passes.phase_one_simulator`)."""
     if x0.shape != ball.center.shape:
         raise ValueError(f"x0 has shape {x0.shape}; the ball has dimension {ball.center.shape}")
 
     def iteration_key(j):
         return jax.random.fold_in(key, j)
 
-    return _search(
-        objective,
-        ball,
-        initial_state(x0, ball),
-        iteration_key,
-        config,
-        wasserstein,
-        constrain,
-        survey,
-        until=config.adversary_iterations,
-    )
+    first = initial_state(x0, ball)
+    until = config.adversary_iterations
+    return _search(simulate, measured, ball, first, iteration_key, config, constrain, survey, until=until)

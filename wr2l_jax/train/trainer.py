@@ -34,10 +34,11 @@ from jax.sharding import Mesh
 from wr2l_jax import algorithm_table
 from wr2l_jax.adversary import (
     AdversaryState,
+    Simulate,
     Survey,
     WassersteinBall,
     evaluation_width,
-    phase_one,
+    phase_one_passes,
     probe_set,
 )
 from wr2l_jax.coords import Coords, model_at
@@ -49,6 +50,7 @@ from wr2l_jax.ppo.train import make_ppo
 from wr2l_jax.sharding import check_divides, replicate, shard_batch, use_mesh
 from wr2l_jax.train.algorithms import Algorithm, Context
 from wr2l_jax.train.config import TrainConfig
+from wr2l_jax.train.passes import phase_one_simulator
 from wr2l_jax.train.randomization import RandomizedTask
 from wr2l_jax.train.state import TrainerState, iteration_keys
 from wr2l_jax.wasserstein import (
@@ -251,10 +253,25 @@ class Trainer:
         cfg = self.config.wr2l
         adversary = cfg.adversary(state.epsilon)
         constrain = cfg.constraint == "measured"
-        wasserstein = self.wasserstein(state.bucket)
         x0 = state.x if cfg.start == "last" else jnp.zeros_like(state.x)
-        objective = self.objective(state.learner)
-        return phase_one(objective, state.ball, x0, key, adversary, wasserstein, constrain, survey)
+        simulate = self.phase_one_simulator(state)
+        return phase_one_passes(simulate, state.ball, x0, key, adversary, True, constrain, survey)
+
+    def phase_one_simulator(self, state: TrainerState) -> Simulate:
+        """Phase I's passes for the policy and bucket of ``state``: J's episodes and W's bucket pairs on the same
+        lanes of one loop (:func:`~wr2l_jax.train.passes.phase_one_simulator`)."""
+        cfg = self.config.wr2l
+        adversary = cfg.adversary(state.epsilon)
+        return phase_one_simulator(
+            self.task,
+            self.parameterization,
+            self.coords,
+            state.bucket,
+            lambda deterministic: self.learner.act_fn(state.learner, deterministic),
+            width=evaluation_width(adversary.grad_samples, adversary.num_step_sizes),
+            episodes=cfg.episodes,
+            max_steps=cfg.episode_steps,
+        )
 
     @property
     def context(self) -> Context:

@@ -1,0 +1,74 @@
+"""The trainer's Phase I simulator (one loop, one step) against the vmapped J and the paired W it replaces."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wr2l_jax.adversary import Pass, evaluation_width, phase_one
+from wr2l_jax.train.algorithms import wr2l_survey
+from wr2l_jax.train.config import preset
+from wr2l_jax.train.trainer import make_train
+
+
+def _trainer(env: str, **wr2l):
+    config = preset(env, "smoke")
+    return make_train(dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, **wr2l)))
+
+
+@pytest.fixture(scope="module", params=["cartpole", "inverted_pendulum"])
+def trained(request):
+    """A trainer and its initial state (the fresh policy's mode and samples differ)."""
+    trainer = _trainer(request.param, starts=2)
+    return trainer, jax.jit(trainer.init)(jax.random.PRNGKey(0))
+
+
+def test_a_pass_returns_what_the_vmapped_objective_and_the_paired_w_return(trained):
+    trainer, state = trained
+    cfg = trainer.config.wr2l
+    adversary = cfg.adversary(state.epsilon)
+    width = evaluation_width(adversary.grad_samples, adversary.num_step_sizes)
+    d = state.x.shape[0]
+    points = jax.random.uniform(jax.random.PRNGKey(1), (width, d), minval=-0.3, maxval=0.3)
+    keys = jax.random.split(jax.random.PRNGKey(2), width)
+    modes = jnp.arange(width) % 2 == 0
+    at = jnp.full((d,), 0.2)
+
+    @jax.jit
+    def both(state):
+        simulate = trainer.phase_one_simulator(state)
+        played = simulate(Pass(points, keys, modes, jnp.asarray(False), at))
+        measured = simulate(Pass(points, keys, modes, jnp.asarray(True), at))
+        truth_j = jax.vmap(trainer.objective(state.learner))(points, keys, modes)
+        truth_w = trainer.wasserstein(state.bucket)(at)
+        return played.values, truth_j, measured.wasserstein, truth_w
+
+    values, truth_j, w, truth_w = both(state)
+    np.testing.assert_allclose(values, truth_j, rtol=1e-5, atol=1e-4)
+    assert len(set(np.round(np.asarray(truth_j), 3))) > 1  # the points are told apart
+    assert float(truth_w) > 0.0
+    np.testing.assert_allclose(w, truth_w, rtol=1e-5)
+
+
+def test_phase_one_through_the_simulator_is_phase_one_through_j_and_w(trained):
+    trainer, state = trained
+    cfg = trainer.config.wr2l
+    survey = wr2l_survey(trainer.context, state)
+    key = jax.random.PRNGKey(3)
+
+    def closures(state):
+        adversary = cfg.adversary(state.epsilon)
+        objective, wasserstein = trainer.objective(state.learner), trainer.wasserstein(state.bucket)
+        return phase_one(objective, state.ball, state.x, key, adversary, wasserstein, True, survey)
+
+    found = jax.jit(lambda s: trainer.phase_one(s, key, survey))(state)
+    truth = jax.jit(closures)(state)
+    assert int(found.iteration) == int(truth.iteration) >= 1
+    assert int(found.evaluations) == int(truth.evaluations)
+    for name in ("x", "objective", "measured", "survey", "grad_norm", "step_size"):
+        np.testing.assert_allclose(getattr(found, name), getattr(truth, name), rtol=1e-5, atol=1e-5, err_msg=name)
+    assert np.isfinite(float(found.measured))
