@@ -141,3 +141,19 @@ def test_brax_adapter_drives_a_fixed_phi_task():
     state = env.step(state, jnp.array([0.5]))
     assert state.obs.shape == (env.observation_size,) and env.action_size == 1
     assert float(env.model.pole_half_length) == 1.0
+
+
+def test_hopper_stays_finite_at_the_lowest_ground_friction(hopper):
+    """MJX in float32 turned NaN within 200 random steps at ground friction <= 1e-3 (C MuJoCo stayed finite down to
+    1e-6): the parameter's lower bound keeps every admissible friction simulable."""
+    import jax
+
+    param = hopper.parameters(["ground.friction"])
+    model = param.apply(hopper.base_model, param.low)
+    step = jax.jit(hopper.step)
+    state = hopper.reset(model, jax.random.PRNGKey(0))
+    actions = np.random.default_rng(7).uniform(-1.0, 1.0, size=(200, hopper.action_size)).astype(np.float32)
+    for a in actions:
+        state = step(model, state, jnp.asarray(a))
+    assert state.physics.qpos.dtype == jnp.float32
+    assert np.all(np.isfinite(np.asarray(state.physics.qpos))), param.low

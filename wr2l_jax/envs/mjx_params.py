@@ -132,6 +132,9 @@ class TaskParams:
 
 _DENSITY_RANGE = (0.01, 100.0)  # relative to the base value: strictly positive, wide enough for any sweep
 _JOINT_RANGE_SCALE = 100.0
+# MJX in float32 turned hopper NaN within 200 random steps at a ground friction of 1e-3 and below (finite at 2e-3;
+# C MuJoCo stayed finite down to 1e-6): a friction the adversary may reach must be one MJX can simulate.
+_MIN_FRICTION = 0.01
 
 
 def _name(m, obj, i):
@@ -178,7 +181,7 @@ def build_spec(task: str, mj_model: mujoco.MjModel, tp: TaskParams) -> ParamSpec
             )
     if tp.ground_geom is not None:
         mu = max(float(mj_model.geom_friction[_geom_id(mj_model, g), 0]) for g in (tp.ground_geom, *tp.foot_geoms))
-        entries.append(ParamEntry("ground.friction", "friction", "ground", "1", mu, 0.0, 10.0))
+        entries.append(ParamEntry("ground.friction", "friction", "ground", "1", mu, _MIN_FRICTION, 10.0))
     if tp.pole_geom is not None:
         g = geoms[_geom_id(mj_model, tp.pole_geom)]
         length = 2 * g.half_length
