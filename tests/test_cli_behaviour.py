@@ -93,12 +93,32 @@ def _lines(stream, into: queue.Queue) -> None:
     into.put((time.monotonic(), None))
 
 
+# The child starts with SIGINT at its default, as under a terminal, whatever this suite inherited: a suite started
+# in the background of a script (`make test &`) inherits SIGINT ignored, and Python then installs no handler.
+AS_FROM_A_TERMINAL = (
+    sys.executable,
+    "-c",
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])",
+)
+
+
 @pytest.mark.parametrize("phase", ["collecting the bucket", "compiling the training chunk"])
 def test_ctrl_c_stops_at_once_with_one_line_and_status_130(tmp_path, phase):
     out = str(tmp_path / "run")
     start = time.monotonic()
     proc = subprocess.Popen(
-        [WR2L, "--no-compile-cache", "train", "--env", "cartpole", "--preset", "smoke", "--out", out],
+        [
+            *AS_FROM_A_TERMINAL,
+            WR2L,
+            "--no-compile-cache",
+            "train",
+            "--env",
+            "cartpole",
+            "--preset",
+            "smoke",
+            "--out",
+            out,
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
