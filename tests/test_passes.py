@@ -38,24 +38,26 @@ def test_a_pass_returns_what_the_vmapped_objective_and_the_paired_w_return(train
     modes = jnp.arange(width) % 2 == 0
     at = jnp.full((d,), 0.2)
 
-    @jax.jit
-    def both(state):
-        simulate = trainer.phase_one_simulator(state)
-        played = simulate(Pass(points, keys, modes, jnp.asarray(False), at))
-        measured = simulate(Pass(points, keys, modes, jnp.asarray(True), at))
-        truth_j = jax.vmap(trainer.objective(state.learner))(points, keys, modes)
-        truth_w = trainer.wasserstein(state.bucket)(at)
-        return played.values, truth_j, measured.wasserstein, truth_w
-
-    values, truth_j, w, truth_w = both(state)
+    # One compiled pass for both kinds (``measure`` traced), and each truth in a program of its own: the pendulum's
+    # step compiles once per program.
+    simulate = jax.jit(
+        lambda state, measure: trainer.phase_one_simulator(state)(Pass(points, keys, modes, measure, at))
+    )
+    played, measured = simulate(state, jnp.asarray(False)), simulate(state, jnp.asarray(True))
+    values, w = played.values, measured.wasserstein
+    truth_j = jax.jit(lambda s: jax.vmap(trainer.objective(s.learner))(points, keys, modes))(state)
+    truth_w = jax.jit(lambda s: trainer.wasserstein(s.bucket)(at))(state)
     np.testing.assert_allclose(values, truth_j, rtol=1e-5, atol=1e-4)
     assert len(set(np.round(np.asarray(truth_j), 3))) > 1  # the points are told apart
     assert float(truth_w) > 0.0
     np.testing.assert_allclose(w, truth_w, rtol=1e-5)
 
 
-def test_phase_one_through_the_simulator_is_phase_one_through_j_and_w(trained):
-    trainer, state = trained
+def test_phase_one_through_the_simulator_is_phase_one_through_j_and_w():
+    """The task enters the search only through its passes (the test above, on both tasks): the whole Phase I is
+    compared on the cart-pole, whose programs compile in seconds."""
+    trainer = _trainer("cartpole", starts=2)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     cfg = trainer.config.wr2l
     survey = wr2l_survey(trainer.context, state)
     key = jax.random.PRNGKey(3)
