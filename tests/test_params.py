@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -146,8 +147,6 @@ def test_brax_adapter_drives_a_fixed_phi_task():
 def test_hopper_stays_finite_at_the_lowest_ground_friction(hopper):
     """MJX in float32 turned NaN within 200 random steps at ground friction <= 1e-3 (C MuJoCo stayed finite down to
     1e-6): the parameter's lower bound keeps every admissible friction simulable."""
-    import jax
-
     param = hopper.parameters(["ground.friction"])
     model = param.apply(hopper.base_model, param.low)
     step = jax.jit(hopper.step)

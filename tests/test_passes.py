@@ -21,14 +21,14 @@ def _trainer(env: str, **wr2l):
 
 
 @pytest.fixture(scope="module", params=["cartpole", "inverted_pendulum"])
-def trained(request):
+def fresh(request):
     """A trainer and its initial state (the fresh policy's mode and samples differ)."""
     trainer = _trainer(request.param, starts=2)
     return trainer, jax.jit(trainer.init)(jax.random.PRNGKey(0))
 
 
-def test_a_pass_returns_what_the_vmapped_objective_and_the_paired_w_return(trained):
-    trainer, state = trained
+def test_a_pass_returns_what_the_vmapped_objective_and_the_paired_w_return(fresh):
+    trainer, state = fresh
     cfg = trainer.config.wr2l
     adversary = cfg.adversary(state.epsilon)
     width = evaluation_width(adversary.grad_samples, adversary.num_step_sizes)

@@ -120,7 +120,8 @@ def _successors_at(task: Task, parameterization: Parameterization, coords: Coord
     return at
 
 
-def _mean_squared_distance(successors: jax.Array, reference: jax.Array) -> jax.Array:
+def mean_squared_distance(successors: jax.Array, reference: jax.Array) -> jax.Array:
+    """``[]`` W from ``[B, n]`` scaled successors and the reference's: the mean over pairs of the squared distance."""
     return jnp.mean(jnp.sum((successors - reference) ** 2, axis=-1))
 
 
@@ -137,7 +138,7 @@ def wasserstein_objective(
     """
     successors = _successors_at(task, parameterization, coords, bucket)
     reference = successors(jnp.zeros_like(coords.reference))
-    return lambda x: _mean_squared_distance(successors(x), reference)
+    return lambda x: mean_squared_distance(successors(x), reference)
 
 
 def paired_wasserstein_objective(
@@ -150,7 +151,7 @@ def paired_wasserstein_objective(
 
     def objective(x: jax.Array) -> jax.Array:
         reference, at_x = jax.vmap(successors)(jnp.stack([jnp.zeros_like(x), x]))
-        return _mean_squared_distance(at_x, reference)
+        return mean_squared_distance(at_x, reference)
 
     return objective
 

@@ -26,7 +26,7 @@ from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import Parameterization
 from wr2l_jax.episodes import freeze_where_done
 from wr2l_jax.sharding import shard_batch
-from wr2l_jax.wasserstein import Bucket
+from wr2l_jax.wasserstein import Bucket, mean_squared_distance
 
 
 class _Loop(NamedTuple):
@@ -114,7 +114,7 @@ def phase_one_simulator(
         done = jax.lax.while_loop(lambda c: c.t < steps, step, first)
         by_pair = lambda rows: rows.reshape(-1, n)[:pairs]  # step-major: pair t · half + j
         reference, at = by_pair(done.successors[:, :half]), by_pair(done.successors[:, half : 2 * half])
-        wasserstein = jnp.mean(jnp.sum((at - reference) ** 2, axis=-1)).astype(dtype)
+        wasserstein = mean_squared_distance(at, reference).astype(dtype)
         values = jnp.mean(done.total.reshape(width, episodes), axis=1).astype(dtype)
         return PassResult(values, wasserstein)
 
