@@ -71,6 +71,17 @@ def test_summary_reports_w_on_a_held_out_bucket(run):
     assert summary["wasserstein_held_out"] != pytest.approx(summary["wasserstein_measured"], rel=1e-3)
 
 
+def test_a_runs_init_in_two_programs_is_the_trainers_init(run):
+    """A run compiles its bucket's collection apart from the rest of init (the ball check's held-out bucket
+    reuses it); what it trains from is ``trainer.init`` all the same: the bucket, ball and probe set, which
+    training leaves alone, are init's to float reordering."""
+    _, _, _, trainer, state = run
+    fresh = jax.jit(trainer.init)(jax.random.PRNGKey(CONFIG.seed))
+    for got, want in [(state.bucket, fresh.bucket), (state.ball, fresh.ball), (state.probes, fresh.probes)]:
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+
+
 def _largest_feasible(W, x_end: float, eps: float) -> float:
     """The largest t ∈ [0, 1] with W(t · x_end) ≤ ε, by the test's own bisection (1 if the whole segment is)."""
     at = lambda t: float(W(np.array([t * x_end], np.float32)))  # noqa: E731

@@ -492,6 +492,29 @@ def feasible_fraction(wasserstein: Constraint, x: jax.Array, direction: jax.Arra
     return _probe(wasserstein, x, direction, epsilon, max_halvings + 1)[0]
 
 
+def measured_rays(
+    constraint_of: Callable[[jax.Array], Constraint],
+    origin: jax.Array,
+    ends: jax.Array,
+    epsilon,
+    budgets: jax.Array,
+    which: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """``([P] t, [P] W)``: per ray ``p`` from ``origin`` ``[d]`` to ``ends[p]`` (``[P, d]``), the largest t found
+    with ``W(origin + t·(end − origin)) ≤ ε`` in at most ``budgets[p]`` probes (``[P]`` int; 1 measures the end
+    alone, 0 nothing: t = 0, W NaN) and W at the end, under the constraint ``W = constraint_of(which[p])``
+    (``which`` ``[P]``, e.g. a flag choosing between two buckets), as :func:`feasible_fraction` measures it.
+
+    One ray at a time (a ``lax.map``): a program holds one copy of the constraints' simulation however many rays and
+    constraints it measures, and the memory of one bucket simulation at a time."""
+
+    def ray(args):
+        end, budget, chosen = args
+        return _probe(constraint_of(chosen), origin, end - origin, epsilon, budget)
+
+    return jax.lax.map(ray, (ends, budgets, which))
+
+
 class _Search(NamedTuple):
     """The carry of Phase I's loop over passes (every field ``[]`` unless shaped)."""
 

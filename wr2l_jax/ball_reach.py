@@ -22,8 +22,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wr2l_jax.adversary import Constraint, WassersteinBall, feasible_fraction
+from wr2l_jax.adversary import Constraint, WassersteinBall, measured_rays
 from wr2l_jax.coords import Coords
+
+MAX_HALVINGS = 12  # bisection rounds of the measured reach: its ends to within 2^-12 of the model's segment
 
 
 class Reach(NamedTuple):
@@ -59,24 +61,40 @@ def ball_reach(ball: WassersteinBall, coords: Coords, epsilon: float) -> Reach:
     )
 
 
-def measured_alone(
-    wasserstein: Constraint, ball: WassersteinBall, coords: Coords, epsilon, max_halvings: int = 12
-) -> tuple[jax.Array, jax.Array]:
-    """The physical ``[d]`` low and high ends, per parameter alone, of the measured ball ``W ≤ ε``: each end of
-    :func:`ball_reach`'s ``alone`` segment pulled in along its axis to where the measured W (``wasserstein(x) ->
-    []``) reaches ε, to within 2^-max_halvings of the segment (:func:`feasible_fraction`). Traceable: ``ball``
-    and ``epsilon`` may be traced, so a run's own ball is measured inside one jitted call."""
+def alone_ends(ball: WassersteinBall, epsilon) -> jax.Array:
+    """``[2d, d]`` the ends of :func:`ball_reach`'s ``alone`` segments in normalised coordinates, clipped to the
+    box: each axis the low way (rows ``0..d-1``), then the high way (rows ``d..2d-1``)."""
     d = ball.center.shape[0]
+    axes = jnp.concatenate([-jnp.eye(d), jnp.eye(d)])
+    return jnp.clip(ball.center + axes * _alone(ball, epsilon), ball.low, ball.high)
 
-    def shortened(axis_end):
-        end = jnp.clip(ball.center + axis_end * _alone(ball, epsilon), ball.low, ball.high) - ball.center
-        return ball.center + feasible_fraction(wasserstein, ball.center, end, epsilon, max_halvings) * end
 
-    # One end at a time (a map, not a vmap): a vmap would hold 2d buckets' simulations in memory at once.
-    points = jax.lax.map(shortened, jnp.concatenate([-jnp.eye(d), jnp.eye(d)]))  # [2d, d]: each axis, both ways
+def alone_physical(coords: Coords, points: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Physical ``[d]`` low and high ends from ``[2d, d]`` points ordered as :func:`alone_ends`' rows."""
+    d = points.shape[1]
     physical = jax.vmap(coords.to_physical)(points)
     index = jnp.arange(d)
     return physical[index, index], physical[d + index, index]
+
+
+def measured_alone(
+    wasserstein: Constraint, ball: WassersteinBall, coords: Coords, epsilon, max_halvings: int = MAX_HALVINGS
+) -> tuple[jax.Array, jax.Array]:
+    """The physical ``[d]`` low and high ends, per parameter alone, of the measured ball ``W ≤ ε``: each of
+    :func:`alone_ends` pulled in along its axis to where the measured W (``wasserstein(x) -> []``) reaches ε, to
+    within 2^-max_halvings of the segment (:func:`~wr2l_jax.adversary.measured_rays`, one end at a time). Traceable:
+    ``ball`` and ``epsilon`` may be traced, so a run's own ball is measured inside one jitted call."""
+    ends = alone_ends(ball, epsilon)
+    rays = ends.shape[0]
+    t, _ = measured_rays(
+        lambda _: wasserstein,
+        ball.center,
+        ends,
+        epsilon,
+        jnp.full(rays, max_halvings + 1, jnp.int32),
+        jnp.zeros(rays, bool),
+    )
+    return alone_physical(coords, ball.center + t[:, None] * (ends - ball.center))
 
 
 def measured_reach(
@@ -84,7 +102,7 @@ def measured_reach(
     ball: WassersteinBall,
     coords: Coords,
     epsilons: Sequence[float],
-    max_halvings: int = 12,
+    max_halvings: int = MAX_HALVINGS,
 ) -> dict[float, tuple[np.ndarray, np.ndarray]]:
     """Per ε of ``epsilons``, :func:`measured_alone`'s physical ``[d]`` low and high ends. One compile serves
     every ε."""

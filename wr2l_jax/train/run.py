@@ -274,7 +274,21 @@ def _compiled_once(fn, *args):
     return interruptible(functools.partial(lowered.compile, compiler_options=run_once_options()))
 
 
-def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, progress: bool):
+class _Collect:
+    """The bucket's collection, ``vectorize(trainer.collect_bucket)(keys)``, compiled on its first call as a program
+    that runs once (:func:`_compiled_once`) and called again by the later ones (the same shapes): init's buckets
+    and the ball check's held-out ones are one compile."""
+
+    def __init__(self, trainer: Trainer, vectorize):
+        self._fn, self._compiled = vectorize(trainer.collect_bucket), None
+
+    def __call__(self, keys):
+        if self._compiled is None:
+            self._compiled = _compiled_once(self._fn, keys)
+        return interruptible(_ready, self._compiled, keys)
+
+
+def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, collect: _Collect, progress: bool):
     """The stacked initial TrainerState of the runs: bucket, H0 and the PPO worlds' resets."""
     config, n = configs[0], len(configs)
     keys = _stack([jax.random.PRNGKey(c.seed) for c in configs])
@@ -285,11 +299,20 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, prog
         f"resetting {config.ppo.static.num_envs} worlds"
     )
     with phase(what, progress, short=f"{config.algo} {config.env}: initialising"):
-        init = _compiled_once(vectorize(trainer.init), keys, epsilons)
-        return interruptible(_ready, init, keys, epsilons)
+        buckets = collect(vectorize(trainer.bucket_key)(keys))
+        init = _compiled_once(vectorize(trainer.init_from_bucket), keys, buckets, epsilons)
+        return interruptible(_ready, init, keys, buckets, epsilons)
 
 
-def _start(trainer: Trainer, runs: list[RunDir], configs: list[TrainConfig], vectorize, resume: bool, progress: bool):
+def _start(
+    trainer: Trainer,
+    runs: list[RunDir],
+    configs: list[TrainConfig],
+    vectorize,
+    collect: _Collect,
+    resume: bool,
+    progress: bool,
+):
     """The state to start from and the metric rows up to it: with ``resume``, the runs' last checkpoint, restored
     into init's shapes alone (nothing of init is compiled or simulated: on a fresh machine a resumed stage goes
     straight to the chunk's compile); otherwise, or before a first checkpoint, a fresh init."""
@@ -300,7 +323,7 @@ def _start(trainer: Trainer, runs: list[RunDir], configs: list[TrainConfig], vec
             if resume:
                 _say(progress, f"resuming {run.path} at outer iteration 0 of {total} (no checkpoint yet)")
         t_init = time.perf_counter()
-        state = _initial_state(trainer, configs, vectorize, progress)
+        state = _initial_state(trainer, configs, vectorize, collect, progress)
         _say(progress, f"initialised in {time.perf_counter() - t_init:.1f} s")
         # Outer iteration 0 is checkpointed before the chunk's compile: a run cut during that compile (a device
         # call's deadline, Ctrl-C) resumes without running init's bucket and H0 again.
@@ -378,7 +401,8 @@ def _train(
         trainer = make_train(config, mesh)
     vectorize = (lambda f: f) if n == 1 else jax.vmap
     t_start = time.perf_counter()
-    state, rows = _start(trainer, runs, configs, vectorize, resume, progress)
+    collect = _Collect(trainer, vectorize)
+    state, rows = _start(trainer, runs, configs, vectorize, collect, resume, progress)
     _report_balls(trainer, _unstack(state, n), runs, progress)
     total = config.outer_iterations
     outer = lambda s: int(np.asarray(s.outer).reshape(-1)[0])  # noqa: E731
@@ -403,7 +427,7 @@ def _train(
                         hook(d)
             for d in done:
                 rows[d.index] += d.rows
-    checks = _ball_checks(trainer, configs, state, vectorize, progress)
+    checks = _ball_checks(trainer, configs, state, vectorize, collect, progress)
     wall = time.perf_counter() - t_start
     return [
         _finish(
@@ -416,17 +440,19 @@ def _train(
     ]
 
 
-def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize, progress: bool) -> list:
+def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize, collect: _Collect, progress: bool):
     """Per run, its :class:`~wr2l_jax.train.ball_check.BallCheck` on the host (one compile and call for the runs
-    trained together); None per run for an algorithm without a ball."""
+    trained together, beside ``collect``'s, init's, for the held-out buckets); None per run for an algorithm
+    without a ball."""
     n = len(configs)
     if not trainer.algorithm.uses_ball:
         return [None] * n
     keys = _stack([held_out_key(trainer, c.seed) for c in configs])
     what = "measuring W at the worst case on a held-out bucket, and how far the measured ball reaches"
     with phase(what, progress, short="measuring the ball"):
-        check = _compiled_once(vectorize(functools.partial(ball_check, trainer)), state, keys)
-        checks = interruptible(_ready, check, state, keys)
+        held_out = collect(keys)
+        check = _compiled_once(vectorize(functools.partial(ball_check, trainer)), state, held_out)
+        checks = interruptible(_ready, check, state, held_out)
     return _unstack(jax.device_get(checks), n)
 
 

@@ -162,16 +162,42 @@ class Trainer:
         """A fresh run: bucket, ball (H0 for algorithms that use it), learner state (``hyper`` overrides the
         config's traced learner hyper-parameters), ``epsilon`` overriding ``config.wr2l.epsilon``."""
         with use_mesh(self.mesh):
-            return self.place(self._init(key, epsilon, hyper))
+            return self.init_from_bucket(key, self.collect_bucket(self.bucket_key(key)), epsilon, hyper)
+
+    def init_from_bucket(
+        self, key: jax.Array, bucket: Bucket, epsilon: jax.Array | float | None = None, hyper: PPOHyper | None = None
+    ) -> TrainerState:
+        """``init(key, ...)`` given its bucket, ``collect_bucket(bucket_key(key))``: a run compiles the bucket's
+        collection as a program of its own, which the ball check's held-out bucket reuses."""
+        with use_mesh(self.mesh):
+            return self.place(self._init(key, bucket, epsilon, hyper))
 
     def initial_ball(self, key: jax.Array) -> tuple[WassersteinBall, Bucket, jax.Array]:
         """The ball, the bucket and ``[]`` the eigenvalues of H0 floored that ``init`` builds from its ball key
         (``wr2l ball`` rebuilds a run's ball this way). Algorithms without a ball get the identity in its place."""
-        k_bucket, k_hessian = jax.random.split(key)
+        k_bucket, k_hessian = self._ball_keys(key)
         bucket = self.collect_bucket(k_bucket)
+        ball, floored = self._ball_of(bucket, k_hessian)
+        return ball, bucket, floored
+
+    @staticmethod
+    def init_keys(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """``init``'s keys: for the ball (and bucket), the PPO state and the outer iterations."""
+        return tuple(jax.random.split(key, 3))
+
+    def bucket_key(self, key: jax.Array) -> jax.Array:
+        """The key ``init(key)`` collects its bucket with (the first half of its ball key)."""
+        return self._ball_keys(self.init_keys(key)[0])[0]
+
+    @staticmethod
+    def _ball_keys(k_ball: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """The ball key's halves: for the bucket and for H0's estimate."""
+        return tuple(jax.random.split(k_ball))
+
+    def _ball_of(self, bucket: Bucket, k_hessian: jax.Array) -> tuple[WassersteinBall, jax.Array]:
         if self.algorithm.uses_ball:
             ball, h0 = self.estimate_ball(bucket, k_hessian)
-            return ball, bucket, h0.num_floored.astype(jnp.int32)
+            return ball, h0.num_floored.astype(jnp.int32)
         d = self.parameterization.size
         ball = WassersteinBall(
             center=jnp.zeros(d),
@@ -180,16 +206,11 @@ class Trainer:
             low=self.coords.x_low,
             high=self.coords.x_high,
         )
-        return ball, bucket, jnp.zeros((), jnp.int32)
+        return ball, jnp.zeros((), jnp.int32)
 
-    @staticmethod
-    def init_keys(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """``init``'s keys: for the ball (and bucket), the PPO state and the outer iterations."""
-        return tuple(jax.random.split(key, 3))
-
-    def _init(self, key: jax.Array, epsilon, hyper: PPOHyper | None) -> TrainerState:
+    def _init(self, key: jax.Array, bucket: Bucket, epsilon, hyper: PPOHyper | None) -> TrainerState:
         k_ball, k_learner, k_run = self.init_keys(key)
-        ball, bucket, floored = self.initial_ball(k_ball)
+        ball, floored = self._ball_of(bucket, self._ball_keys(k_ball)[1])
         d = self.parameterization.size
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
         probes = jnp.zeros((2 * d + 1, d))
