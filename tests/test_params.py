@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from wr2l_jax.cli import main
+from wr2l_jax.coords import Coords
 from wr2l_jax.envs import make
 
 
@@ -156,3 +157,21 @@ def test_hopper_stays_finite_at_the_lowest_ground_friction(hopper):
         state = step(model, state, jnp.asarray(a))
     assert state.physics.qpos.dtype == jnp.float32
     assert np.all(np.isfinite(np.asarray(state.physics.qpos))), param.low
+
+
+@pytest.mark.parametrize("task,set_name", [("hopper", "high"), ("walker2d", "high"), ("halfcheetah", "high")])
+def test_the_boxs_ends_in_float32_are_valid_and_past_them_is_not(task, set_name):
+    """The adversary may stop at the box's ends (``Coords.clip``); mapped back to physical units in float32 they
+    round past the bound they stand for (torso.density 10 kg/m^3 came out below 10), which ``validate`` allows,
+    while a float32 value 1 % past a bound is still refused with its value in the message."""
+    param = make(task).parameters(set_name)
+    coords = Coords.from_parameterization(param)
+    for end in (coords.x_low, coords.x_high):
+        phi = coords.to_physical(end)
+        assert phi.dtype == jnp.float32
+        param.validate(phi)
+    outside = np.asarray(param.low, np.float32).copy()
+    i = int(np.argmax(outside > 0))
+    outside[i] *= 0.99
+    with pytest.raises(ValueError, match=rf"{param.names[i]} = .* is outside its physical bounds"):
+        param.validate(outside)

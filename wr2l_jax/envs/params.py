@@ -197,8 +197,14 @@ class Parameterization:
         return {n: float(v) for n, v in zip(self.names, phi, strict=True)}
 
     def validate(self, phi: Any) -> np.ndarray:
-        """Check a concrete ``[d]`` or ``[n, d]`` φ: length, finiteness, physical bounds. Returns it as float64."""
-        arr = np.asarray(phi, dtype=np.float64)
+        """Check a concrete ``[d]`` or ``[n, d]`` φ: length, finiteness, physical bounds. Returns it as float64.
+
+        A φ in less than float64 may pass a bound by ``4 · eps(its dtype) · max(|low|, |high|)``: computed from
+        normalised coordinates (``Coords.to_physical`` of the box's ends, where the adversary may stop), a float32 φ
+        rounds past the bound it stands for (torso.density 10 kg/m^3 came out below 10)."""
+        given = np.asarray(phi)
+        precision = given.dtype if np.issubdtype(given.dtype, np.floating) else np.dtype(np.float64)
+        arr = given.astype(np.float64)
         if arr.ndim == 0 or arr.shape[-1] != self.size:
             raise ValueError(
                 f"phi has shape {arr.shape}; expected last axis {self.size} for parameters {list(self.names)}"
@@ -208,10 +214,11 @@ class Parameterization:
             for e, v in zip(self.entries, row, strict=True):
                 if not np.isfinite(v):
                     raise ValueError(f"{e.name} = {v} is not finite; allowed: [{e.low:g}, {e.high:g}] {e.unit}")
-                if v < e.low or v > e.high:
-                    raise ValueError(
-                        f"{e.name} = {v:g} {e.unit} is outside its physical bounds [{e.low:g}, {e.high:g}]"
-                    )
+                slack = 0.0 if precision == np.float64 else 4 * np.finfo(precision).eps * max(abs(e.low), abs(e.high))
+                if v < e.low - slack or v > e.high + slack:
+                    shown = np.format_float_positional(precision.type(v), trim="-")  # as given, e.g. float32's
+                    bounds = f"[{e.low:g}, {e.high:g}]"
+                    raise ValueError(f"{e.name} = {shown} {e.unit} is outside its physical bounds {bounds}")
         return arr
 
     def batch(self, model: Any, phis: jax.Array) -> tuple[Any, Any]:
