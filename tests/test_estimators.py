@@ -113,8 +113,9 @@ def _rotated(eigenvalues: np.ndarray, seed: int = 3) -> tuple[np.ndarray, np.nda
 
 def test_a_positive_semi_definite_spectrum_spanning_six_decades_is_kept_whole():
     """The absolute floor (1e-8) leaves every eigenvalue of 1e-6..1 as it is (in float64, where the arithmetic
-    resolves them); the relative floor it replaced (1e-3 · λ_max) would have raised the two below 1e-3."""
-    eigenvalues = np.logspace(-6, 0, 5)
+    resolves them); the relative floor it replaced (1e-3 · λ_max) would have raised the two below 1e-3. No eigenvalue
+    sits on that floor (an eigenvalue of 1e-3 met it to 3e-17, and rounding, not the code, decided its count)."""
+    eigenvalues = np.logspace(-6, 0, 4)  # 1e-6, 1e-4, 1e-2, 1
     q, matrix = _rotated(eigenvalues)
     with jax.enable_x64(True):
         pd = make_positive_definite(jnp.asarray(matrix))
