@@ -23,6 +23,7 @@ LAYERS = [
     },
     {"coords", "estimators"},
     {"wasserstein", "episodes", "adversary", "ball_reach", "learner"},
+    {"initial_ball"},
     {"ppo"},
     {"baselines"},
     {"train"},

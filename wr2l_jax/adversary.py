@@ -421,7 +421,7 @@ def closure_passes(objective: Objective, wasserstein: Constraint | None, with_mo
 _SURVEY, _GRADIENT, _LINE_SEARCH = 0, 1, 2
 
 
-class _Probe(NamedTuple):
+class Probe(NamedTuple):
     """A W measurement in progress: the largest ``t ∈ [0, 1]`` with ``W(origin + t·direction) ≤ ε`` within
     ``budget`` probes (the full step first, then bisection keeping the feasible end), and W at the full step."""
 
@@ -437,31 +437,31 @@ class _Probe(NamedTuple):
     from_center: jax.Array  # bool: along the chosen start's ray from the center
 
 
-def _start_probe(origin, direction, budget, after, shorten, from_center) -> _Probe:
+def start_probe(origin, direction, budget, after, shorten, from_center) -> Probe:
     dtype = origin.dtype
     zero, one, nan = jnp.zeros((), dtype), jnp.ones((), dtype), jnp.full((), jnp.nan, dtype)
-    return _Probe(origin, direction, budget, jnp.zeros((), jnp.int32), zero, one, nan, after, shorten, from_center)
+    return Probe(origin, direction, budget, jnp.zeros((), jnp.int32), zero, one, nan, after, shorten, from_center)
 
 
-def _probing(p: _Probe) -> jax.Array:
+def probing(p: Probe) -> jax.Array:
     return (p.done < p.budget) & (p.low < p.high)
 
 
-def _spending(p: _Probe) -> jax.Array:
+def _spending(p: Probe) -> jax.Array:
     """Phase I's own measurements take their whole budget: once resolved (``low == high``) a probe measures a point
     already measured feasible and changes nothing, and every measurement of a kind takes the same number of passes,
     so runs ``vmap``-ped together (seeds, radii) stay in step through the loop's passes."""
     return p.done < p.budget
 
 
-def _probe_fraction(p: _Probe) -> jax.Array:
+def probe_fraction(p: Probe) -> jax.Array:
     """``[]`` the t the next probe measures."""
     return jnp.where(p.done == 0, 1.0, 0.5 * (p.low + p.high)).astype(p.origin.dtype)
 
 
-def _probed(p: _Probe, w: jax.Array, epsilon) -> _Probe:
-    """``p`` after W = ``w`` at :func:`_probe_fraction`; a NaN W counts as infeasible."""
-    t = _probe_fraction(p)
+def probed(p: Probe, w: jax.Array, epsilon) -> Probe:
+    """``p`` after W = ``w`` at :func:`probe_fraction`; a NaN W counts as infeasible."""
+    t = probe_fraction(p)
     feasible = w <= epsilon
     return p._replace(
         done=p.done + 1,
@@ -476,9 +476,9 @@ def _probe(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon,
     measurements (traced: 1 measures ``x + p`` alone), and W at the first probe, ``x + p``. The full step is probed
     first; then bisection keeps the feasible end. One ``while_loop``, one bucket simulation per probe."""
     false = jnp.zeros((), bool)
-    start = _start_probe(x, direction, jnp.asarray(max_probes, jnp.int32), jnp.zeros((), jnp.int32), false, false)
-    measure = lambda p: _probed(p, wasserstein(x + _probe_fraction(p) * direction), epsilon)
-    done = jax.lax.while_loop(_probing, measure, start)
+    start = start_probe(x, direction, jnp.asarray(max_probes, jnp.int32), jnp.zeros((), jnp.int32), false, false)
+    measure = lambda p: probed(p, wasserstein(x + probe_fraction(p) * direction), epsilon)
+    done = jax.lax.while_loop(probing, measure, start)
     return done.low, done.first
 
 
@@ -523,7 +523,7 @@ class _Search(NamedTuple):
     slope: jax.Array  # gᵀ direction
     survey: jax.Array  # [passes · width] J at the survey's lanes
     evaluation: jax.Array  # int32 batched evaluations done
-    probe: _Probe  # the W measurement the next passes take, if any
+    probe: Probe  # the W measurement the next passes take, if any
 
 
 def _search(
@@ -608,7 +608,7 @@ def _search(
         shorten = (kind == _GRADIENT) | from_center
         shorten = shorten & (constrain and measured)
         probes = jnp.where(shorten, config.max_halvings + 1, jnp.where(kind == _LINE_SEARCH, 1, 0))
-        probe = _start_probe(
+        probe = start_probe(
             origin=jnp.where(from_center, ball.center, c.state.x),
             direction=jnp.where(kind == _LINE_SEARCH, 0.0, c.direction),
             budget=(probes if measured else jnp.zeros_like(probes)).astype(jnp.int32),
@@ -638,7 +638,7 @@ def _search(
         return finish_if_resolved(c._replace(evaluation=c.evaluation + 1))
 
     def after_probe(c: _Search, w: jax.Array) -> _Search:
-        return finish_if_resolved(c._replace(probe=_probed(c.probe, w, config.epsilon)))
+        return finish_if_resolved(c._replace(probe=probed(c.probe, w, config.epsilon)))
 
     def running(c: _Search) -> jax.Array:
         in_survey = c.evaluation < passes
@@ -666,7 +666,7 @@ def _search(
         )
         modes = (kind == _SURVEY) & jax.lax.dynamic_slice(survey_modes, (chunk,), (width,))
         measuring = _spending(c.probe)
-        at = c.probe.origin + _probe_fraction(c.probe) * c.probe.direction
+        at = c.probe.origin + probe_fraction(c.probe) * c.probe.direction
         result = simulate(Pass(points, keys, modes, measuring, at))
         return jax.lax.cond(
             measuring,
@@ -683,7 +683,7 @@ def _search(
         slope=zero,
         survey=jnp.zeros(lanes, dtype),
         evaluation=jnp.zeros((), jnp.int32),
-        probe=_start_probe(x0, jnp.zeros_like(x0), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), false, false),
+        probe=start_probe(x0, jnp.zeros_like(x0), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), false, false),
     )
     done = jax.lax.while_loop(running, step, start)
     return done.state.replace(

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from wr2l_jax.coords import Coords, model_at
+from wr2l_jax.coords import Coords
 from wr2l_jax.envs.base import EnvState, Task
 from wr2l_jax.envs.params import Parameterization
 
@@ -106,18 +106,22 @@ def scaled_successors(task: Task, model: Any, bucket: Bucket) -> jax.Array:
     return jax.vmap(successor)(bucket.states, bucket.actions) / bucket.state_scale
 
 
-def _successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket, clip=True):
-    """``x [d] -> [B, n]`` scaled successors at normalised parameters, clipped into the physical bounds first unless
-    ``clip`` is off (derivatives at a bound: a clip there would halve them)."""
+def successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket):
+    """``(x [d], clip) -> [B, n]`` scaled successors at normalised parameters, clipped into the physical bounds first
+    where ``clip`` (a bool, traced or not); unclipped for derivatives at a bound, where a clip would halve them.
+    One function for both, so a program that needs both (:mod:`wr2l_jax.initial_ball`) holds one copy of the step."""
 
-    def at(x: jax.Array) -> jax.Array:
-        if clip:
-            model = model_at(parameterization, coords, task.base_model, x)
-        else:
-            model = parameterization.apply(task.base_model, coords.to_physical(x))
-        return scaled_successors(task, model, bucket)
+    def at(x: jax.Array, clip) -> jax.Array:
+        inside = jnp.where(clip, coords.clip(x), x)
+        return scaled_successors(task, parameterization.apply(task.base_model, coords.to_physical(inside)), bucket)
 
     return at
+
+
+def _successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket, clip=True):
+    """``x [d] -> [B, n]``: :func:`successors_at` with ``clip`` fixed."""
+    at = successors_at(task, parameterization, coords, bucket)
+    return lambda x: at(x, clip)
 
 
 def mean_squared_distance(successors: jax.Array, reference: jax.Array) -> jax.Array:
@@ -236,7 +240,11 @@ def gauss_newton(residuals: Callable[[jax.Array], jax.Array], x0: jax.Array) -> 
     """``[d, d]`` ``2·mean_b J_bᵀJ_b`` of ``residuals: [d] -> [B, n]`` at ``x0`` (forward mode, ``d`` tangents):
     the Hessian at ``x0`` of ``mean_b ‖r_b(x) − r_b(x0)‖²``, exactly (the second-order terms carry the residual,
     which vanishes there)."""
-    jacobians = jax.jacfwd(residuals)(x0)  # [B, n, d]
+    return gauss_newton_matrix(jax.jacfwd(residuals)(x0))
+
+
+def gauss_newton_matrix(jacobians: jax.Array) -> jax.Array:
+    """``[d, d]`` ``2·mean_b J_bᵀJ_b`` of the residuals' Jacobians ``[B, n, d]``."""
     return 2.0 * jnp.einsum("bni,bnj->ij", jacobians, jacobians) / jacobians.shape[0]
 
 

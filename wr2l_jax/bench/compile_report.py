@@ -1,7 +1,8 @@
 """The compile report: how big each program of a training run is, and how long XLA takes to compile it cold.
 
-For one task and preset, every program a run compiles (``init``: bucket and H0; the PPO baseline's training
-chunk; the WR²L training chunk; one evaluation chunk) is lowered with ``jax.jit(...).lower`` and reported as:
+For one task and preset, every program a run compiles (``init`` as a run compiles it: the bucket's collection, then
+H0, the ball and its probe set from it; the PPO baseline's training chunk; the WR²L training chunk; one evaluation
+chunk) is lowered with ``jax.jit(...).lower`` and reported as:
 
 - ``ops``: StableHLO operations after inlining every call (XLA inlines each call site, so a function called
   from three places counts three times: this is the size XLA compiles);
@@ -159,9 +160,9 @@ class Program(NamedTuple):
 
 
 def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list[Program]:
-    """Every program a run of ``env`` compiles: WR²L's ``init``, the PPO baseline's and WR²L's training chunks,
-    and one evaluation chunk (Fig. 5's random systems). Arguments are shapes (``jax.ShapeDtypeStruct``), so
-    nothing is simulated to build them."""
+    """Every program a run of ``env`` compiles: WR²L's ``init`` (two programs), the PPO baseline's and WR²L's
+    training chunks, and one evaluation chunk (Fig. 5's random systems). Arguments are shapes
+    (``jax.ShapeDtypeStruct``), so nothing is simulated to build them."""
     from wr2l_jax.evaluation import Evaluator, deterministic_act, random_systems
     from wr2l_jax.evaluation.core import chunk_size_for
     from wr2l_jax.train.config import preset
@@ -172,6 +173,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     ppo = make_train(preset(env, preset_name, algo="ppo", **overrides))
     wr2l_state = jax.eval_shape(wr2l.init, key)
     ppo_state = jax.eval_shape(ppo.init, key)
+    bucket = jax.eval_shape(wr2l.collect_bucket, wr2l.bucket_key(key))
     test_set = "high" if "high" in wr2l.task.param_spec.sets else "1d"
     systems = random_systems(wr2l.task, 1000, test_set, 0.5, seed=0, phi0=wr2l.config.phi0)
     episodes = 20
@@ -179,7 +181,14 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     chunk = chunk_size_for(len(systems) + 1, episodes)
     phis = jax.ShapeDtypeStruct((chunk, systems.parameterization.size), jax.numpy.result_type(float))
     return [
-        Program("init", "init (bucket, H0, PPO state)", wr2l.init, (key,), runs_once=True),
+        Program("bucket", "init: the bucket", wr2l.collect_bucket, (wr2l.bucket_key(key),), runs_once=True),
+        Program(
+            "init",
+            "init from the bucket (H0, ball, probe set, PPO state)",
+            wr2l.init_from_bucket,
+            (key, bucket),
+            runs_once=True,
+        ),
         Program("ppo", "PPO chunk", ppo.train_chunk, (ppo_state,)),
         Program("wr2l", "WR²L chunk", wr2l.train_chunk, (wr2l_state,)),
         Program(
@@ -191,7 +200,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     ]
 
 
-PROGRAMS = ("init", "ppo", "wr2l", "evaluation")  # the keys of training_programs' rows, in order
+PROGRAMS = ("bucket", "init", "ppo", "wr2l", "evaluation")  # the keys of training_programs' rows, in order
 
 
 def run_report(

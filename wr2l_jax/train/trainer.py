@@ -44,6 +44,7 @@ from wr2l_jax.adversary import (
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite, smoothed_hessian
+from wr2l_jax.initial_ball import initial_ball
 from wr2l_jax.learner import Learner
 from wr2l_jax.ppo.config import PPOHyper
 from wr2l_jax.ppo.train import make_ppo
@@ -208,15 +209,31 @@ class Trainer:
         )
         return ball, jnp.zeros((), jnp.int32)
 
+    @property
+    def ball_in_one_loop(self) -> bool:
+        """Whether ``init`` builds H0, the ball and its measured probe set in one loop
+        (:func:`~wr2l_jax.initial_ball.initial_ball`: one copy of the bucket's simulation) rather than one after the
+        other: for the exact H0 with the measured W, the defaults."""
+        cfg = self.config.wr2l
+        uses = self.algorithm.uses_ball and self.algorithm.uses_probes
+        return uses and cfg.hessian == "gauss_newton" and cfg.constraint == "measured"
+
     def _init(self, key: jax.Array, bucket: Bucket, epsilon, hyper: PPOHyper | None) -> TrainerState:
         k_ball, k_learner, k_run = self.init_keys(key)
-        ball, floored = self._ball_of(bucket, self._ball_keys(k_ball)[1])
         d = self.parameterization.size
         eps = self.config.wr2l.epsilon if epsilon is None else epsilon
-        probes = jnp.zeros((2 * d + 1, d))
-        if self.algorithm.uses_probes:
-            measured = self.wasserstein(bucket) if self.config.wr2l.constraint == "measured" else None
-            probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured, self.config.wr2l.max_halvings)
+        max_halvings = self.config.wr2l.max_halvings
+        if self.ball_in_one_loop:
+            found = initial_ball(
+                self.task, self.parameterization, self.coords, bucket, jnp.asarray(eps, jnp.float32), max_halvings
+            )
+            ball, floored, probes = found.ball, found.h0.num_floored.astype(jnp.int32), found.probes
+        else:
+            ball, floored = self._ball_of(bucket, self._ball_keys(k_ball)[1])
+            probes = jnp.zeros((2 * d + 1, d))
+            if self.algorithm.uses_probes:
+                measured = self.wasserstein(bucket) if self.config.wr2l.constraint == "measured" else None
+                probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured, max_halvings)
         initial = self.learner.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
         return TrainerState(
             learner=self.learner.init(k_learner, initial, hyper),
