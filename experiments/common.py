@@ -6,6 +6,7 @@ machinery itself (run naming, training or reusing runs, the evaluation cache, th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import tempfile
 
@@ -91,12 +92,33 @@ def parser(description: str, smoke_seeds: int = 1) -> argparse.ArgumentParser:
         "run directories' names carry it",
     )
     p.add_argument(
+        "--eval-size",
+        nargs=3,
+        type=int,
+        metavar=("POINTS", "EPISODES", "MAX_STEPS"),
+        default=None,
+        help="the test's size instead of the preset's: sweep points per axis, episodes per system, their step cap "
+        "(paper: 28 20 1000; smoke: 4 2 200), e.g. a CPU-sized figure's 8 4 400",
+    )
+    p.add_argument(
         "--as-they-stand",
         action="store_true",
         help="train nothing: evaluate every started run at its latest checkpoint (the notes name how far each "
         "group trained); a group with an unstarted run is left out",
     )
     return p
+
+
+def _eval_size(args: argparse.Namespace):
+    """The preset's test size, with ``--eval-size`` where given (each value an integer >= 1)."""
+    size = EVAL_SIZES[args.preset]
+    given = getattr(args, "eval_size", None)
+    if given is None:
+        return size
+    if min(given) < 1:
+        raise SystemExit(f"--eval-size = {' '.join(map(str, given))}; allowed: three integers >= 1")
+    points, episodes, max_steps = given
+    return dataclasses.replace(size, points=points, episodes=episodes, max_steps=max_steps)
 
 
 def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
@@ -124,7 +146,7 @@ def setup(args: argparse.Namespace, smoke_seeds: int = 1) -> Setup:
         tuple(range(first, first + n)),
         runs,
         out,
-        EVAL_SIZES[args.preset],
+        _eval_size(args),
         tuple(args.baselines),
         None if algos is None else tuple(algos),
         overrides,

@@ -137,6 +137,25 @@ def test_fresh_seeds_and_phase_one_modes_are_groups_of_their_own(tmp_path):
             raise AssertionError(f"{bad} was accepted")
 
 
+def test_the_test_size_can_be_set_apart_from_the_preset(tmp_path):
+    """``--eval-size 8 4 400`` replaces the preset's sweep points, episodes and step cap and nothing else of it."""
+    sys.path.insert(0, os.path.join(REPO, "experiments"))
+    import common
+
+    p = common.parser("test")
+    where = ["--runs", str(tmp_path), "--out", str(tmp_path)]
+    s = common.setup(p.parse_args(["--preset", "paper", "--eval-size", "8", "4", "400", *where]))
+    paper = common.EVAL_SIZES["paper"]
+    assert (s.size.points, s.size.episodes, s.size.max_steps, s.size.random) == (8, 4, 400, paper.random)
+    assert common.setup(p.parse_args(["--preset", "paper", *where])).size == paper
+    try:
+        common.setup(p.parse_args(["--eval-size", "8", "0", "400", *where]))
+    except SystemExit as stop:
+        assert "--eval-size = 8 0 400" in str(stop) and "allowed" in str(stop)
+    else:
+        raise AssertionError("--eval-size 8 0 400 was accepted")
+
+
 def test_the_figure_runs_are_named_by_the_package():
     """Run naming lives in :mod:`wr2l_jax.evaluation.figures`: seed and ε are in the name, under the runs root."""
     import dataclasses
