@@ -293,6 +293,17 @@ def test_starts_find_the_global_minimum_where_the_papers_phase_one_finds_the_loc
     assert int(paper.evaluations) == 2 * int(paper.iteration)
 
 
+def test_a_candidate_start_whose_return_is_nan_is_passed_over():
+    """A candidate where the simulation diverged (J NaN at the long axis's + end) is not taken as the start."""
+    diverging = lambda x, key: jnp.where(x[0] > 0.8, jnp.nan, two_minima(x, key))  # noqa: E731
+    config = AdversaryConfig(0.5, grad_samples=16, starts=6)
+    wide = jax.jit(phase_one, static_argnums=0)(
+        diverging, ball_for(TWO_MINIMA_H0), jnp.zeros(2), jax.random.PRNGKey(0), config
+    )
+    np.testing.assert_allclose(wide.x, DEEP, atol=0.02)
+    assert float(wide.objective) == pytest.approx(-2.0, abs=0.01)
+
+
 def test_a_start_outside_the_measured_ball_is_held_to_it_along_its_ray():
     ball, epsilon = ball_for(jnp.eye(3)), 0.02
     towards = jnp.array([1.0, 2.0, -2.0]) / 3.0

@@ -573,7 +573,8 @@ def _search(
             return c
         # The last survey pass starts Phase I at the worst of the current x and the candidates.
         options = jax.lax.dynamic_slice(found, (lanes_of_survey,), (config.starts + 1,))
-        best = jnp.argmin(options)
+        # A NaN return (the simulation diverged there) is no start: argmin would take it, and the objective with it.
+        best = jnp.argmin(jnp.where(jnp.isnan(options), jnp.inf, options))
         start = survey_points[lanes_of_survey + best]
         last = c.evaluation == passes - 1
         state = c.state.replace(
