@@ -156,6 +156,22 @@ def test_the_test_size_can_be_set_apart_from_the_preset(tmp_path):
         raise AssertionError("--eval-size 8 0 400 was accepted")
 
 
+def test_groups_are_labelled_with_the_setting_their_runs_have(tmp_path):
+    """``--set wr2l.epsilon=0.003`` trains WR²L and DR over the ball at 0.003: their rows say 0.003, not the
+    preset's ε (nothing is trained here: ``--algos`` names no algorithm)."""
+    sys.path.insert(0, os.path.join(REPO, "experiments"))
+    import common
+
+    from wr2l_jax.evaluation.figures import baseline_groups, wr2l_groups
+
+    p = common.parser("test")
+    args = ["--set", "wr2l.epsilon=0.003", "--baselines", "dr-ball", "--algos", "--runs", str(tmp_path)]
+    s = common.setup(p.parse_args([*args, "--out", str(tmp_path)]))
+    assert list(wr2l_groups(s, "cartpole", "1d")) == ["wr2l ε = 0.003"]
+    assert list(baseline_groups(s, "cartpole", "1d")) == ["dr-ball ε=0.003"]
+    assert list(wr2l_groups(s, "cartpole", "1d", (0.05,))) == ["wr2l ε = 0.05"]
+
+
 def test_the_figure_runs_are_named_by_the_package():
     """Run naming lives in :mod:`wr2l_jax.evaluation.figures`: seed and ε are in the name, under the runs root."""
     import dataclasses

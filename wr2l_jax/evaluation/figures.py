@@ -105,9 +105,7 @@ def ensure_runs(
     ``ε = None`` keeps the preset's, and so does ``starts = None`` its ``wr2l.starts``. A run directory that holds
     ``summary.json`` is reused. An algorithm outside ``s.train_algos`` trains nothing: its groups are ``None``
     unless all their runs are complete."""
-    base = preset(env, s.preset, algo=algo, **overrides)
-    changes = applied_overrides(s, base)
-    base = base.override(dict(changes))
+    base, changes = _with_overrides(s, env, algo, **overrides)
     if starts is not None:  # a Phase I mode is a WR²L setting, not a --set change: the run's name says it
         base = dataclasses.replace(base, wr2l=dataclasses.replace(base.wr2l, starts=starts))
     base = apply_budget(base)  # --set budget=total: the learner's iterations shrink by the charged steps
@@ -170,11 +168,19 @@ def progress_note(groups: dict[str, Sequence[str] | None]) -> str:
     return " Runs evaluated as they stand, at their latest checkpoint (outer iterations): " + "; ".join(parts) + "."
 
 
+def _with_overrides(s: Setup, env: str, algo: str, **overrides):
+    """``(config, changes)``: the preset's config of ``algo`` with ``overrides`` and the ``--set`` changes that
+    apply to it, and those changes."""
+    base = preset(env, s.preset, algo=algo, **overrides)
+    changes = applied_overrides(s, base)
+    return base.override(dict(changes)), changes
+
+
 def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:
     """The run directories of the chosen baselines (label -> one per seed, seeds trained together); DR
-    randomises ``params``."""
+    randomises ``params``. Labels name the setting the runs have (``--set wr2l.epsilon=...`` included)."""
     return {
-        algo_label(preset(env, s.preset, algo=b)): ensure_runs(s, env, b, s.seeds, params=params)[None]
+        algo_label(_with_overrides(s, env, b)[0]): ensure_runs(s, env, b, s.seeds, params=params)[None]
         for b in s.baselines
     }
 
@@ -191,8 +197,9 @@ def wr2l_groups(
 ) -> dict[str, list[str] | None]:
     """WR²L's groups, ``{label: [path per seed]}``, for every ε and every Phase I mode of ``s.starts``
     (one vmapped program per mode: ``starts`` sets the batch's width)."""
+    configured = _with_overrides(s, env, "wr2l")[0].wr2l.epsilon  # the runs' ε where none is given: --set's
     return {
-        wr2l_label(env, s.preset, eps, starts): paths
+        wr2l_label(env, s.preset, configured if eps is None else eps, starts): paths
         for starts in s.starts
         for eps, paths in ensure_runs(s, env, "wr2l", s.seeds, epsilons, starts, params=params).items()
     }
