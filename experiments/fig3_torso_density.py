@@ -18,6 +18,7 @@ from wr2l_jax.evaluation.figures import (
     baseline_groups,
     evaluate_and_plot,
     overrides_note,
+    progress_note,
     table_rows,
     wr2l_groups,
     write_markdown,
@@ -34,11 +35,12 @@ def main() -> None:
     s = setup(args)
     envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
     sweep = Sweep("torso.density", 500.0, 3000.0, s.size.points)
-    sections, traced = [], {}
+    sections, traced, every = [], {}, {}
     for env in envs:
         wr2l = wr2l_groups(s, env, "1d")
         traced |= {f"{env}: {label}": paths for label, paths in wr2l.items()}
         groups = wr2l | baseline_groups(s, env, "1d")
+        every |= {f"{env}: {label}": paths for label, paths in groups.items()}
         png = f"fig3_{env}_torso_density.png"
         results = evaluate_and_plot(
             groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png, f"{env}: torso density"
@@ -50,6 +52,8 @@ def main() -> None:
         f"Mean ± std over seeds."
     )
     notes += overrides_note(s)
+    if s.as_they_stand:
+        notes += progress_note(every)
     write_markdown(os.path.join(s.out, "fig3_torso_density.md"), "Fig. 3: torso density", notes, sections, traced)
 
 

@@ -21,6 +21,7 @@ from wr2l_jax.evaluation.figures import (
     baseline_groups,
     evaluate_and_plot,
     overrides_note,
+    progress_note,
     table_rows,
     wr2l_groups,
     write_markdown,
@@ -64,12 +65,13 @@ def main() -> None:
     args = p.parse_args()
     s = setup(args)
     envs = args.envs or (tuple(PAPER_EPSILONS) if s.preset == "paper" else ("hopper",))
-    sections, traced = [], {}
+    sections, traced, every = [], {}, {}
     for env in envs:
         epsilons = args.epsilons or (PAPER_EPSILONS[env] if s.preset == "paper" else PAPER_EPSILONS[env][:1])
         wr2l = wr2l_groups(s, env, "2d", epsilons)
         traced |= {f"{env}: {label}": paths for label, paths in wr2l.items()}
         groups = baseline_groups(s, env, "2d") | wr2l
+        every |= {f"{env}: {label}": paths for label, paths in groups.items()}
         name = f"fig4_{env}_density_friction.png"
         results = evaluate_and_plot(groups, _systems(s.size.points), s, name, f"{env}: torso density × ground friction")
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
@@ -79,6 +81,8 @@ def main() -> None:
         f"Mean ± std over seeds; heat maps show the mean over seeds."
     )
     notes += overrides_note(s)
+    if s.as_they_stand:
+        notes += progress_note(every)
     write_markdown(os.path.join(s.out, "fig4_heatmaps.md"), "Fig. 4: torso density × friction", notes, sections, traced)
 
 

@@ -22,6 +22,7 @@ from wr2l_jax.evaluation.figures import (
     ensure_runs,
     evaluate_and_plot,
     overrides_note,
+    progress_note,
     table_rows,
     write_markdown,
 )
@@ -40,7 +41,7 @@ def main() -> None:
     envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
     num = s.size.random
     build = lambda task, phi0: random_systems(task, num, "high", args.scale, args.systems_seed, phi0)  # noqa: E731
-    sections = []
+    sections, every = [], {}
     for env in envs:
         groups = {
             "wr2l train 2d": ensure_runs(s, env, "wr2l", s.seeds, params="2d")[None],
@@ -48,6 +49,7 @@ def main() -> None:
             # The sampling baselines draw from the set the test varies, the setting the paper argues about.
             **baseline_groups(s, env, "high"),
         }
+        every |= {f"{env}: {label}": paths for label, paths in groups.items()}
         name = f"fig5_{env}_random_high.png"
         results = evaluate_and_plot(
             groups, build, s, name, f"{env}: {num} random systems over the high set (±{args.scale:g} relative)"
@@ -59,6 +61,8 @@ def main() -> None:
         f"{s.size.max_steps} steps per system, deterministic policies. Mean ± std over seeds."
     )
     notes += overrides_note(s)
+    if s.as_they_stand:
+        notes += progress_note(every)
     write_markdown(
         os.path.join(s.out, "fig5_random_systems.md"), "Fig. 5: random high-dimensional systems", notes, sections
     )
