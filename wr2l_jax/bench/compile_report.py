@@ -173,7 +173,6 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     ppo = make_train(preset(env, preset_name, algo="ppo", **overrides))
     wr2l_state = jax.eval_shape(wr2l.init, key)
     ppo_state = jax.eval_shape(ppo.init, key)
-    bucket = jax.eval_shape(wr2l.collect_bucket, wr2l.bucket_key(key))
     test_set = "high" if "high" in wr2l.task.param_spec.sets else "1d"
     systems = random_systems(wr2l.task, 1000, test_set, 0.5, seed=0, phi0=wr2l.config.phi0)
     episodes = 20
@@ -186,7 +185,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
             "init",
             "init from the bucket (H0, ball, probe set, PPO state)",
             wr2l.init_from_bucket,
-            (key, bucket),
+            (key, wr2l_state.bucket),  # init's own bucket: its shapes without a second trace
             runs_once=True,
         ),
         Program("ppo", "PPO chunk", ppo.train_chunk, (ppo_state,)),
