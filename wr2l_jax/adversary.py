@@ -443,6 +443,13 @@ def start_probe(origin, direction, budget, after, shorten, from_center) -> Probe
     return Probe(origin, direction, budget, jnp.zeros((), jnp.int32), zero, one, nan, after, shorten, from_center)
 
 
+def ray_probe(origin: jax.Array, direction: jax.Array, budget) -> Probe:
+    """A bisection from ``origin`` along ``direction`` (``[d]`` each) in at most ``budget`` W measurements, asked
+    for by no evaluation of Phase I's own (a probe set's, a ball check's ray)."""
+    false = jnp.zeros((), bool)
+    return start_probe(origin, direction, jnp.asarray(budget, jnp.int32), jnp.zeros((), jnp.int32), false, false)
+
+
 def probing(p: Probe) -> jax.Array:
     return (p.done < p.budget) & (p.low < p.high)
 
@@ -475,10 +482,8 @@ def _probe(wasserstein: Constraint, x: jax.Array, direction: jax.Array, epsilon,
     """``([] t, [] W(x + p))``: the largest ``t ∈ [0, 1]`` found with ``W(x + t·p) ≤ ε`` in at most ``max_probes``
     measurements (traced: 1 measures ``x + p`` alone), and W at the first probe, ``x + p``. The full step is probed
     first; then bisection keeps the feasible end. One ``while_loop``, one bucket simulation per probe."""
-    false = jnp.zeros((), bool)
-    start = start_probe(x, direction, jnp.asarray(max_probes, jnp.int32), jnp.zeros((), jnp.int32), false, false)
     measure = lambda p: probed(p, wasserstein(x + probe_fraction(p) * direction), epsilon)
-    done = jax.lax.while_loop(probing, measure, start)
+    done = jax.lax.while_loop(probing, measure, ray_probe(x, direction, max_probes))
     return done.low, done.first
 
 

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.dtypes import float0
 
-from wr2l_jax.adversary import Probe, WassersteinBall, probe_fraction, probed, probing, semi_axis_ends, start_probe
+from wr2l_jax.adversary import Probe, WassersteinBall, probe_fraction, probed, probing, ray_probe, semi_axis_ends
 from wr2l_jax.coords import Coords
 from wr2l_jax.envs.base import Task
 from wr2l_jax.envs.params import Parameterization
@@ -72,7 +72,7 @@ def initial_ball(
         h0 = make_positive_definite(gauss_newton_matrix(jnp.moveaxis(derivatives[:d], 0, -1)))
         ball = WassersteinBall.from_coords(h0, coords)
         ends = semi_axis_ends(ball, epsilon)
-        rays = jax.vmap(lambda end: _ray(ball.center, end - ball.center, max_halvings + 1))(ends)
+        rays = jax.vmap(lambda end: ray_probe(ball.center, end - ball.center, max_halvings + 1))(ends)
         return _Pass(carry.index + 1, values[0], h0, rays)
 
     def bisected(carry: _Pass, values, derivatives) -> _Pass:
@@ -96,18 +96,12 @@ def initial_ball(
         index=jnp.zeros((), jnp.int32),
         reference=_successors_shaped(task, bucket),
         h0=PositiveDefinite(jnp.eye(d, dtype=dtype), jnp.eye(d, dtype=dtype), jnp.zeros((), jnp.int32)),
-        rays=jax.vmap(lambda _: _ray(zero, zero, 0))(jnp.arange(2 * d)),
+        rays=jax.vmap(lambda _: ray_probe(zero, zero, 0))(jnp.arange(2 * d)),
     )
     done = jax.lax.while_loop(more, one_pass, start)
     ends = done.rays.origin + done.rays.low[:, None] * done.rays.direction
     ball = WassersteinBall.from_coords(done.h0, coords)
     return InitialBall(ball=ball, h0=done.h0, probes=jnp.concatenate([ball.center[None], ends]))
-
-
-def _ray(origin: jax.Array, direction: jax.Array, budget: int) -> Probe:
-    """A bisection from ``origin`` along ``direction`` (``[d]`` each) in at most ``budget`` W measurements."""
-    false = jnp.zeros((), bool)
-    return start_probe(origin, direction, jnp.asarray(budget, jnp.int32), jnp.zeros((), jnp.int32), false, false)
 
 
 def _advanced(ray: Probe, w: jax.Array, epsilon) -> Probe:
