@@ -46,7 +46,8 @@ class Learner(Protocol[State]):
 
     def iteration(self, state: State, model: Any, key: jax.Array) -> tuple[State, dict]:
         """One iteration under ``model`` (collect, then learn); metrics are ``[]`` scalars, among them
-        ``episode_return``, ``entropy``, ``policy_loss``, ``value_loss``, ``env_steps`` and ``stopped``."""
+        ``episode_return``, ``entropy``, ``policy_loss``, ``value_loss``, ``simulator_failures`` (steps undone as
+        not finite), ``env_steps`` and ``stopped``."""
         ...
 
     def act_fn(self, state: State, deterministic=True) -> Callable[[jax.Array, jax.Array], jax.Array]:

@@ -271,6 +271,7 @@ class DDPG(Learner[DDPGState]):
             "episode_return": episodes.mean_return,
             "episode_length": episodes.mean_length,
             "episodes": episodes.count,
+            "simulator_failures": episodes.simulator_failures,
         }
         return state.replace(rollout=worlds, noise=state_noise), flat, metrics
 
@@ -319,8 +320,9 @@ class DDPG(Learner[DDPGState]):
         """Collect ``B * T`` transitions under ``model`` into the buffer, then ``G`` gradient steps.
 
         ``metrics`` are ``[]`` scalars: ``episode_return`` (mean over episodes that ended in this iteration, NaN if
-        none), ``episode_length``, ``episodes``, ``policy_loss``, ``value_loss``, ``q_mean`` (NaN during the
-        warm-up), ``entropy`` (NaN: the policy is deterministic), ``buffer_size``, ``env_steps``, ``stopped``.
+        none), ``episode_length``, ``episodes``, ``simulator_failures``, ``policy_loss``, ``value_loss``,
+        ``q_mean`` (NaN during the warm-up), ``entropy`` (NaN: the policy is deterministic), ``buffer_size``,
+        ``env_steps``, ``stopped``.
         """
         k_collect, k_learn = jax.random.split(key)
         state, experience, metrics = self.collect(state, model, k_collect)

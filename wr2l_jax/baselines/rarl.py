@@ -136,7 +136,8 @@ class RARL(PPO):
         ``metrics``: the protagonist's PPO metrics (means over its ``N_μ`` iterations; ``episode_return`` is under
         the adversary's forces), the same prefixed ``adversary_`` for the adversary's (``adversary_episode_return``
         is the protagonist's return in those rollouts), ``adversary_force`` (mean |force component|, newtons),
-        ``env_steps``, ``stopped``.
+        ``episodes`` and ``simulator_failures`` summed (the latter over both agents' rollouts), ``env_steps``,
+        ``stopped``.
         """
         k_protagonist, k_adversary = jax.random.split(key)
         protagonist_step = lambda s, k: self._protagonist_iteration(s, model, k)  # noqa: E731
@@ -150,8 +151,10 @@ class RARL(PPO):
         )
         state = state.replace(stopped=stopped)
         # nanmean: an iteration in which no episode ended has a NaN episode_return.
-        metrics = {**jax.tree.map(jnp.nanmean, protagonist), "episodes": jnp.sum(protagonist["episodes"])}
+        counts = ("episodes", "simulator_failures")
+        metrics = {**jax.tree.map(jnp.nanmean, protagonist), **{k: jnp.sum(protagonist[k]) for k in counts}}
         metrics.update({f"adversary_{k}": jnp.nanmean(v) for k, v in adversary.items()})
+        metrics["simulator_failures"] += jnp.sum(adversary["simulator_failures"])
         return state, {**metrics, "env_steps": state.env_steps, "stopped": stopped}
 
 

@@ -84,6 +84,18 @@ class GymSpec:
     qvel_noise_normal: bool = False  # HalfCheetah draws qvel noise from a normal, the others from a uniform
 
 
+def simulator_failed(data: mjx.Data) -> jax.Array:
+    """``[]`` bool: the simulated ``qpos`` or ``qvel`` is not finite.
+
+    MJX computes in float32 and can return NaN where MuJoCo in float64 does not: hopper at a ground friction of
+    0.010 and a torso density of 2,414 from one falling state (``tests/test_mjx_tasks.py``), found by an
+    adversary at its friction bound, turned a PPO batch's rewards and then the policy NaN. The step is then
+    undone and ends the episode, so one failed step cannot poison a batch; runs count them
+    (``simulator_failures``).
+    """
+    return ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
+
+
 class MjxTask(Task):
     """A Gymnasium v5 MuJoCo task on MJX. Subclasses define observation, reward and termination."""
 
@@ -136,15 +148,21 @@ class MjxTask(Task):
             terminated=zero,
             truncated=zero,
             steps=jnp.zeros((), jnp.int32),
-            metrics=self.zero_metrics(zero),
+            metrics={**self.zero_metrics(zero), "simulator_failed": zero},
         )
 
     def step(self, model: mjx.Model, state: EnvState, action: jax.Array) -> EnvState:
+        """One step; a step whose simulation is not finite ends the episode as a simulator failure (see
+        :func:`simulator_failed`): the state before it, no reward, ``metrics["simulator_failed"] = 1``."""
         before = state.physics
-        after = self.simulate(model, before, action)
+        simulated = self.simulate(model, before, action)
+        failed = simulator_failed(simulated)
+        after = jax.tree.map(lambda b, a: jnp.where(failed, b, a), before, simulated)
         reward, terminated, metrics = self.reward_and_termination(before, after, action)
+        reward = jnp.where(failed, jnp.zeros_like(reward), reward)
         steps = state.steps + 1
-        terminated = terminated.astype(reward.dtype)
+        terminated = (terminated | failed).astype(reward.dtype)
+        metrics = {**metrics, "simulator_failed": failed.astype(reward.dtype)}
         truncated = ((steps >= self.max_steps) & (terminated == 0)).astype(reward.dtype)
         return EnvState(
             physics=after,

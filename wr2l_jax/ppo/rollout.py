@@ -86,11 +86,13 @@ class RolloutState:
 
 @struct.dataclass
 class EpisodeStats:
-    """Episodes that ended during one rollout (``[]`` each)."""
+    """Episodes that ended during one rollout (``[]`` each); ``simulator_failures``: steps of it whose simulation
+    was not finite (each undone and ending its episode, :func:`wr2l_jax.envs.mjx_tasks.simulator_failed`)."""
 
     count: jax.Array
     return_sum: jax.Array
     length_sum: jax.Array
+    simulator_failures: jax.Array
 
     @property
     def mean_return(self) -> jax.Array:
@@ -186,6 +188,7 @@ class Rollout:
                 count=jnp.sum(done),
                 return_sum=jnp.sum(done * episode_return),
                 length_sum=jnp.sum(done * episode_length),
+                simulator_failures=jnp.sum(stepped.metrics.get("simulator_failed", jnp.zeros_like(done))),
             )
             # Pinned each step so the scan carry keeps its layout over the mesh (propagation alone may gather it).
             carry = shard_batch(

@@ -112,6 +112,7 @@ class PPO(Learner[PPOState]):
             "episode_return": episodes.mean_return,
             "episode_length": episodes.mean_length,
             "episodes": episodes.count,
+            "simulator_failures": episodes.simulator_failures,
         }
         return state.replace(rollout=rollout), batch, metrics
 
@@ -132,16 +133,18 @@ class PPO(Learner[PPOState]):
         """One PPO iteration under ``model``: rollout, update, then the observation statistics absorb the batch.
 
         Once ``state.stopped`` (the entropy rule fired) it returns ``state`` unchanged, with NaN metrics apart
-        from ``env_steps`` and ``stopped``. ``metrics`` are ``[]`` scalars: ``episode_return`` (mean over episodes
-        that ended in this rollout, NaN if none), ``episode_length``, ``episodes``, the loss terms, ``entropy``,
-        ``approx_kl``, ``clip_fraction``, ``grad_norm``, ``learning_rate``, ``env_steps``, ``stopped``.
+        from ``env_steps``, ``stopped`` and the counts (0). ``metrics`` are ``[]`` scalars: ``episode_return``
+        (mean over episodes that ended in this rollout, NaN if none), ``episode_length``, ``episodes``,
+        ``simulator_failures`` (steps undone as not finite), the loss terms, ``entropy``, ``approx_kl``,
+        ``clip_fraction``, ``grad_norm``, ``learning_rate``, ``env_steps``, ``stopped``.
         """
         # Traced once for both its output's shapes and the branch that runs it.
         active = traced_once(self, "ppo_iteration", self._active_iteration)
         shapes = jax.eval_shape(active, state, model, key)[1]
 
         def frozen(state: PPOState) -> tuple[PPOState, dict]:
-            kept = {"episodes": jnp.zeros((), shapes["episodes"].dtype), "env_steps": state.env_steps}
+            none = {k: jnp.zeros((), shapes[k].dtype) for k in ("episodes", "simulator_failures")}
+            kept = {**none, "env_steps": state.env_steps}
             metrics = {k: jnp.full(s.shape, jnp.nan, s.dtype) for k, s in shapes.items() if k not in (*kept, "stopped")}
             return state, {**metrics, **kept, "stopped": state.stopped}
 

@@ -359,6 +359,7 @@ class Trainer:
             "phi": self.coords.to_physical(worlds.x),
             "entropy": last["entropy"],
             "episode_return": jnp.nanmean(learner_metrics["episode_return"]),
+            "simulator_failures": jnp.sum(learner_metrics["simulator_failures"]),
             "policy_loss": last["policy_loss"],
             "value_loss": last["value_loss"],
             "env_steps": learner_state.env_steps,
