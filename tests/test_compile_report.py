@@ -76,14 +76,16 @@ def test_the_report_compiles_init_as_a_run_does_and_names_each_rows_options():
     from wr2l_jax.bench.compile_report import PROGRAMS, run_report, training_programs
     from wr2l_jax.xla_cpu_options import run_once_options
 
-    assert [p.key for p in training_programs("cartpole")] == list(PROGRAMS)
+    programs = training_programs("cartpole")
+    assert [p.key for p in programs] == list(PROGRAMS)
+    (init,) = [p for p in programs if p.key == "init"]
     rows = []
     document = run_report(
         "cartpole", compile=False, programs=("ppo", "init"), compiler_options={"xla_x": 1}, on_row=rows.append
     )
     names = [row["name"] for row in document["programs"]]
     assert names[0].startswith("init") and names[1] == "PPO chunk" and len(rows) == 2
-    assert document["programs"][0]["compiler_options"] == {**run_once_options(), "xla_x": 1}
+    assert document["programs"][0]["compiler_options"] == {**run_once_options(init.once_pairs), "xla_x": 1}
     assert document["programs"][1]["compiler_options"] == {"xla_x": 1}
     assert all(row["compile_s"] is None and row["ops"] > 0 for row in document["programs"])
     with pytest.raises(ValueError, match="evalution: unknown; allowed: bucket, init, ppo, wr2l, evaluation"):

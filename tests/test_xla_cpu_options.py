@@ -63,8 +63,10 @@ def test_programs_that_run_once_compile_at_level_0_on_the_cpu_and_compute_the_sa
     import jax.numpy as jnp
     import numpy as np
 
-    options = xla_cpu_options.run_once_options()
+    options = xla_cpu_options.run_once_options(xla_cpu_options.RUN_ONCE_MAX_PAIRS)
     assert options == {"xla_backend_optimization_level": 0}  # the suite computes on the CPU
+    # a larger bucket runs long enough at level 0 to lose what its compile saves
+    assert xla_cpu_options.run_once_options(xla_cpu_options.RUN_ONCE_MAX_PAIRS + 1) == {}
     x = jnp.linspace(-1.0, 1.0, 64).reshape(8, 8)
     lowered = jax.jit(lambda a: jnp.tanh(a @ a.T).sum(axis=0)).lower(x)
     a = np.asarray(x, np.float64)
@@ -73,4 +75,4 @@ def test_programs_that_run_once_compile_at_level_0_on_the_cpu_and_compute_the_sa
     for compiled in (lowered.compile(compiler_options=options), lowered.compile()):
         np.testing.assert_allclose(compiled(x), truth, atol=1e-6)
     monkeypatch.setenv(xla_cpu_options.ENV, "off")
-    assert xla_cpu_options.run_once_options() == {}
+    assert xla_cpu_options.run_once_options(1) == {}

@@ -15,9 +15,13 @@ are not measured here), ``XLA_FLAGS`` not naming the option already, ``WR2L_XLA_
 JAX's backend not yet started (XLA reads ``XLA_FLAGS`` once, when it starts).
 
 Programs that run once (a run's ``init``: bucket, H0, probe set; its closing ball check) are compiled at LLVM
-optimisation level 0 on the CPU (:func:`run_once_options`): hopper's smoke init compiled in 69.9 s against 119.3 s
-and ran in 6.0 s against 2.2 s, the same H0 to float reordering (``docs/benchmarks.md``). Training chunks, which
-run many times, keep the default level.
+optimisation level 0 on the CPU (:func:`run_once_options`) while their buckets are small: hopper's smoke init
+(16 pairs) compiled in 69.9 s against 119.3 s and ran in 6.0 s against 2.2 s, the same H0 to float reordering. The
+run grows with the bucket and level 0 runs it ~3× slower: at 256 pairs the two levels came out even (bucket and
+init 92.0 s at level 0, 93.5 s at the default: init ran 50.4 s against 17.3 s), and six runs of 1,024 pairs spent
+40 minutes in init at level 0 (``docs/benchmarks.md``). So level 0 is kept to programs of at most
+:data:`RUN_ONCE_MAX_PAIRS` bucket pairs over all their runs. Training chunks, which run many times, keep the
+default level.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ from wr2l_jax.cpu_safety import backend_started, cpu_only, opted_out
 ENV = "WR2L_XLA_CPU_OPTIONS"  # "off" keeps XLA:CPU's own defaults
 OPTION = "--xla_cpu_use_fusion_emitters"
 RUN_ONCE = {"xla_backend_optimization_level": 0}  # compiler options of programs that run once, on the CPU
+RUN_ONCE_MAX_PAIRS = 256  # bucket pairs (summed over a program's runs) up to which level 0 saves time, measured
 MEASURED_JAXLIB = (0, 10)  # the jaxlib minor release these options were measured on
 
 
@@ -54,9 +59,12 @@ def apply() -> str | None:
     return flag
 
 
-def run_once_options() -> dict[str, int]:
-    """XLA compiler options for a program that runs once (``jax.jit(f).lower(...).compile(compiler_options=...)``):
-    :data:`RUN_ONCE` where JAX computes on the CPU, ``{}`` elsewhere or with ``WR2L_XLA_CPU_OPTIONS=off``."""
+def run_once_options(bucket_pairs: int) -> dict[str, int]:
+    """XLA compiler options for a program that runs once (``jax.jit(f).lower(...).compile(compiler_options=...)``)
+    and simulates ``bucket_pairs`` (s, a) pairs of buckets in all its runs: :data:`RUN_ONCE` where JAX computes on
+    the CPU and ``bucket_pairs <= RUN_ONCE_MAX_PAIRS``; ``{}`` otherwise, elsewhere, or with
+    ``WR2L_XLA_CPU_OPTIONS=off``."""
     import jax
 
-    return dict(RUN_ONCE) if jax.default_backend() == "cpu" and not opted_out(ENV) else {}
+    small = bucket_pairs <= RUN_ONCE_MAX_PAIRS
+    return dict(RUN_ONCE) if small and jax.default_backend() == "cpu" and not opted_out(ENV) else {}

@@ -149,14 +149,15 @@ def format_table(rows: list[dict]) -> str:
 
 
 class Program(NamedTuple):
-    """One row of the report: ``fn(*args)`` as a run compiles it (``runs_once``: at
-    :func:`~wr2l_jax.xla_cpu_options.run_once_options`, as a run's ``init`` is)."""
+    """One row of the report: ``fn(*args)`` as a run compiles it (``once_pairs``: a program that runs once, on its
+    bucket of that many pairs, compiled at :func:`~wr2l_jax.xla_cpu_options.run_once_options` as a run's ``init``
+    is; None for a training chunk)."""
 
     key: str  # as ``--programs`` names it
     name: str
     fn: Callable
     args: tuple
-    runs_once: bool = False
+    once_pairs: int | None = None
 
 
 def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list[Program]:
@@ -179,14 +180,15 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     evaluator = Evaluator(wr2l.task, systems.parameterization, deterministic_act(wr2l.learner), episodes, 1000)
     chunk = chunk_size_for(len(systems) + 1, episodes)
     phis = jax.ShapeDtypeStruct((chunk, systems.parameterization.size), jax.numpy.result_type(float))
+    pairs = wr2l.config.wr2l.bucket_envs * wr2l.config.wr2l.bucket_steps
     return [
-        Program("bucket", "init: the bucket", wr2l.collect_bucket, (wr2l.bucket_key(key),), runs_once=True),
+        Program("bucket", "init: the bucket", wr2l.collect_bucket, (wr2l.bucket_key(key),), once_pairs=pairs),
         Program(
             "init",
             "init from the bucket (H0, ball, probe set, PPO state)",
             wr2l.init_from_bucket,
             (key, wr2l_state.bucket),  # init's own bucket: its shapes without a second trace
-            runs_once=True,
+            once_pairs=pairs,
         ),
         Program("ppo", "PPO chunk", ppo.train_chunk, (ppo_state,)),
         Program("wr2l", "WR²L chunk", wr2l.train_chunk, (wr2l_state,)),
@@ -231,7 +233,8 @@ def run_report(
         if program.key not in programs:
             continue
         print(f"[compile report] {program.name}: lowering{' and compiling' if compile else ''} ...", flush=True)
-        options = {**(run_once_options() if program.runs_once else {}), **(compiler_options or {})}
+        once = {} if program.once_pairs is None else run_once_options(program.once_pairs)
+        options = {**once, **(compiler_options or {})}
         row = measure(program.name, program.fn, program.args, compile, options).as_dict()
         document["programs"].append({**row, "compiler_options": options})
         if on_row is not None:

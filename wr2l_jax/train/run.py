@@ -267,11 +267,16 @@ def _ready(fn, *args):
     return jax.block_until_ready(fn(*args))
 
 
-def _compiled_once(fn, *args):
-    """``jax.jit(fn)`` compiled for ``args`` as a program that runs once (``run_once_options``: on the CPU, XLA's
-    LLVM level 0)."""
+def _compiled_once(fn, bucket_pairs: int, *args):
+    """``jax.jit(fn)`` compiled for ``args`` as a program that runs once and simulates ``bucket_pairs`` pairs
+    (``run_once_options``: on the CPU, XLA's LLVM level 0 for small buckets)."""
     lowered = jax.jit(fn).lower(*args)
-    return interruptible(functools.partial(lowered.compile, compiler_options=run_once_options()))
+    return interruptible(functools.partial(lowered.compile, compiler_options=run_once_options(bucket_pairs)))
+
+
+def _bucket_pairs(trainer: Trainer, runs: int) -> int:
+    """The (s, a) pairs of ``runs`` runs' buckets together."""
+    return runs * trainer.config.wr2l.bucket_envs * trainer.config.wr2l.bucket_steps
 
 
 class _Collect:
@@ -279,12 +284,13 @@ class _Collect:
     that runs once (:func:`_compiled_once`) and called again by the later ones (the same shapes): init's buckets
     and the ball check's held-out ones are one compile."""
 
-    def __init__(self, trainer: Trainer, vectorize):
+    def __init__(self, trainer: Trainer, vectorize, runs: int):
         self._fn, self._compiled = vectorize(trainer.collect_bucket), None
+        self._pairs = _bucket_pairs(trainer, runs)
 
     def __call__(self, keys):
         if self._compiled is None:
-            self._compiled = _compiled_once(self._fn, keys)
+            self._compiled = _compiled_once(self._fn, self._pairs, keys)
         return interruptible(_ready, self._compiled, keys)
 
 
@@ -300,7 +306,7 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, coll
     )
     with phase(what, progress, short=f"{config.algo} {config.env}: initialising"):
         buckets = collect(vectorize(trainer.bucket_key)(keys))
-        init = _compiled_once(vectorize(trainer.init_from_bucket), keys, buckets, epsilons)
+        init = _compiled_once(vectorize(trainer.init_from_bucket), _bucket_pairs(trainer, n), keys, buckets, epsilons)
         return interruptible(_ready, init, keys, buckets, epsilons)
 
 
@@ -401,7 +407,7 @@ def _train(
         trainer = make_train(config, mesh)
     vectorize = (lambda f: f) if n == 1 else jax.vmap
     t_start = time.perf_counter()
-    collect = _Collect(trainer, vectorize)
+    collect = _Collect(trainer, vectorize, n)
     state, rows = _start(trainer, runs, configs, vectorize, collect, resume, progress)
     _report_balls(trainer, _unstack(state, n), runs, progress)
     total = config.outer_iterations
@@ -451,7 +457,8 @@ def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize,
     what = "measuring W at the worst case on a held-out bucket, and how far the measured ball reaches"
     with phase(what, progress, short="measuring the ball"):
         held_out = collect(keys)
-        check = _compiled_once(vectorize(functools.partial(ball_check, trainer)), state, held_out)
+        pairs = _bucket_pairs(trainer, n)
+        check = _compiled_once(vectorize(functools.partial(ball_check, trainer)), pairs, state, held_out)
         checks = interruptible(_ready, check, state, held_out)
     return _unstack(jax.device_get(checks), n)
 
