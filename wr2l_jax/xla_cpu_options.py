@@ -19,7 +19,7 @@ optimisation level 0 on the CPU (:func:`run_once_options`) while their buckets a
 (16 pairs) compiled in 69.9 s against 119.3 s and ran in 6.0 s against 2.2 s, the same H0 to float reordering. The
 run grows with the bucket and level 0 runs it ~3× slower: at 256 pairs the two levels came out even (bucket and
 init 92.0 s at level 0, 93.5 s at the default: init ran 50.4 s against 17.3 s), and six runs of 1,024 pairs spent
-40 minutes in init at level 0 (``docs/benchmarks.md``). So level 0 is kept to programs of at most
+46 minutes in init at level 0, 10 at the default (``docs/benchmarks.md``). So level 0 is kept to programs of at most
 :data:`RUN_ONCE_MAX_PAIRS` bucket pairs over all their runs. Training chunks, which run many times, keep the
 default level.
 """
