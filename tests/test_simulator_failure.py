@@ -109,8 +109,10 @@ def test_the_rollout_counts_failures_and_keeps_every_reward_finite():
 
     state = rollout.reset(task.base_model, jax.random.PRNGKey(0))
     run = jax.jit(lambda s, k: rollout.run(s, task.base_model, policy, lambda obs: jnp.zeros(obs.shape[:1]), k))
-    _, batch, episodes = run(state, jax.random.PRNGKey(1))
+    after, batch, episodes = run(state, jax.random.PRNGKey(1))
     assert int(episodes.simulator_failures) == steps  # world 1 fails every step, the others never
+    # The flag is counted, not carried: the worlds' state (and so a checkpoint's layout) has no leaf for it.
+    assert "simulator_failed" not in after.env.metrics and "simulator_failed" not in state.env.metrics
     assert np.all(np.isfinite(batch.reward)) and np.all(np.isfinite(batch.obs))
     np.testing.assert_array_equal(batch.reward[:, 1], 0.0)
     np.testing.assert_array_equal(batch.terminated[:, 1], 1.0)
