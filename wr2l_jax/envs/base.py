@@ -31,9 +31,8 @@ class EnvState:
       terminated: ``[]`` 1.0 when the last step reached a terminal state (unhealthy, out of bounds).
       truncated: ``[]`` 1.0 when the last step hit the episode step limit without terminating.
       steps: ``[]`` int32 steps taken in the current episode.
-      metrics: per-task diagnostics (reward terms, positions), each ``[]``. A step may add keys to the reset's
-        (MJX tasks: ``simulator_failed``); loops carry the reset's keys, so states are a fixed pytree
-        (``lax.scan`` carries) and a checkpoint's layout does not depend on what steps report.
+      metrics: per-task diagnostics (reward terms, positions; MJX tasks: ``simulator_failed``), each ``[]``; the
+        same keys after reset and step, so states are a fixed pytree (``lax.scan`` carries).
     """
 
     physics: Any

@@ -148,7 +148,7 @@ class MjxTask(Task):
             terminated=zero,
             truncated=zero,
             steps=jnp.zeros((), jnp.int32),
-            metrics=self.zero_metrics(zero),
+            metrics={**self.zero_metrics(zero), "simulator_failed": zero},
         )
 
     def step(self, model: mjx.Model, state: EnvState, action: jax.Array) -> EnvState:

@@ -120,14 +120,7 @@ def reset_worlds(task: Task, model: Any, keys: jax.Array, model_axes: Any = None
     else:
         action = jnp.zeros((keys.shape[0], task.action_size), jnp.float32)
     stepped = jax.eval_shape(jax.vmap(task.step, in_axes=(model_axes, 0, 0)), model, env, action)
-    metrics = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), _carried(stepped.metrics))
-    return shard_batch(env.replace(metrics=metrics))
-
-
-def _carried(metrics: dict) -> dict:
-    """A step's metrics as the worlds carry them: without ``simulator_failed``, which the rollout counts from the
-    step itself, so the carried state (and a checkpoint's layout) is what it was before failures were counted."""
-    return {k: v for k, v in metrics.items() if k != "simulator_failed"}
+    return shard_batch(env.replace(metrics=jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), stepped.metrics)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,7 +153,6 @@ class Rollout:
             terminated=jnp.where(done, fresh.terminated, stepped.terminated),
             truncated=jnp.where(done, fresh.truncated, stepped.truncated),
             steps=jnp.where(done, fresh.steps, stepped.steps),
-            metrics=_carried(stepped.metrics),
         )
         return stepped, carried
 

@@ -46,7 +46,17 @@ def restore_checkpoint(path: str, template: Any, step: int | None = None) -> Any
         raise ValueError(
             f"{path} has no checkpoint yet; allowed: a run directory whose init finished (it saves outer iteration 0)"
         )
-    saved = manager.restore(step, args=ocp.args.StandardRestore(leaves_to_save(template)))
+    leaves = leaves_to_save(template)
+    try:
+        saved = manager.restore(step, args=ocp.args.StandardRestore(leaves))
+    except ValueError as err:
+        if not any(sign in str(err) for sign in ("Structure mismatch", "structures do not match")):  # orbax's two
+            raise
+        raise ValueError(
+            f"{path}: the checkpoint of outer iteration {step} does not have this version's state layout "
+            f"({len(leaves)} leaves; states gained a leaf per world for `simulator_failed` on 2026-12-18); allowed: "
+            "a checkpoint written by this version (an older run's summary and cached evaluations still read)"
+        ) from None
     return _restore_leaves(template, saved)
 
 
