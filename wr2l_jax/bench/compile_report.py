@@ -180,7 +180,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     evaluator = Evaluator(wr2l.task, systems.parameterization, deterministic_act(wr2l.learner), episodes, 1000)
     chunk = chunk_size_for(len(systems) + 1, episodes)
     phis = jax.ShapeDtypeStruct((chunk, systems.parameterization.size), jax.numpy.result_type(float))
-    pairs = wr2l.config.wr2l.bucket_envs * wr2l.config.wr2l.bucket_steps
+    pairs = wr2l.config.wr2l.bucket_pairs
     return [
         Program("bucket", "init: the bucket", wr2l.collect_bucket, (wr2l.bucket_key(key),), once_pairs=pairs),
         Program(

@@ -88,7 +88,7 @@ def simulator_failed(data: mjx.Data) -> jax.Array:
     """``[]`` bool: the simulated ``qpos`` or ``qvel`` is not finite.
 
     MJX computes in float32 and can return NaN where MuJoCo in float64 does not: hopper at a ground friction of
-    0.010 and a torso density of 2,414 from one falling state (``tests/test_mjx_tasks.py``), found by an
+    0.010 and a torso density of 2,414 from one falling state (``tests/test_simulator_failure.py``), found by an
     adversary at its friction bound, turned a PPO batch's rewards and then the policy NaN. The step is then
     undone and ends the episode, so one failed step cannot poison a batch; runs count them
     (``simulator_failures``).

@@ -116,7 +116,7 @@ def simulated_steps(
     if config.algo in CHARGED or choosing:
         steps[CHARGED.get(config.algo, ("choosing",))[0]] = choosing
     steps["evaluation"] = evaluation
-    steps["bucket"] = config.wr2l.bucket_envs * config.wr2l.bucket_steps
+    steps["bucket"] = config.wr2l.bucket_pairs
     total = sum(steps.values())
     if used is not None:
         steps["learning_used"] = int(used)

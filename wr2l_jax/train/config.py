@@ -149,6 +149,11 @@ class WR2LConfig:
             _check(getattr(self, name), name, lambda v: isinstance(v, int) and v >= 1, "an integer >= 1")
         _check(self.starts, "starts", lambda v: isinstance(v, int) and v >= 0, "an integer >= 0")
 
+    @property
+    def bucket_pairs(self) -> int:
+        """The (s, a) pairs of one run's bucket."""
+        return self.bucket_envs * self.bucket_steps
+
     def adversary(self, epsilon) -> AdversaryConfig:
         """Phase I's settings (:class:`~wr2l_jax.adversary.AdversaryConfig`): this config's fields of the same
         names, with the radius ``epsilon`` (``[]``, traced: the run's ``TrainerState.epsilon``)."""

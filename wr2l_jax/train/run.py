@@ -276,7 +276,7 @@ def _compiled_once(fn, bucket_pairs: int, *args):
 
 def _bucket_pairs(trainer: Trainer, runs: int) -> int:
     """The (s, a) pairs of ``runs`` runs' buckets together."""
-    return runs * trainer.config.wr2l.bucket_envs * trainer.config.wr2l.bucket_steps
+    return runs * trainer.config.wr2l.bucket_pairs
 
 
 class _Collect:
