@@ -29,6 +29,7 @@ from wr2l_jax.evaluation.figures import (
 from wr2l_jax.evaluation.systems import random_systems
 
 ENVS = ("hopper", "halfcheetah")
+TRAIN_SETS = ("2d", "high")
 
 
 def main() -> None:
@@ -36,16 +37,27 @@ def main() -> None:
     p.add_argument("--envs", nargs="+", choices=ENVS, default=None, help="default both for paper, hopper for smoke")
     p.add_argument("--scale", type=float, default=0.5, help="relative half-width of the random systems")
     p.add_argument("--systems-seed", type=int, default=0)
+    p.add_argument(
+        "--systems", type=int, default=None, help="random test systems (default the preset's: paper 1,000, smoke 16)"
+    )
+    p.add_argument(
+        "--train-sets",
+        nargs="+",
+        choices=TRAIN_SETS,
+        default=TRAIN_SETS,
+        help="the sets WR²L trains on (default both): one per process lets two cores train them side by side",
+    )
     args = p.parse_args()
     s = setup(args)
     envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
-    num = s.size.random
+    num = s.size.random if args.systems is None else args.systems
+    if num < 1:
+        raise SystemExit(f"--systems = {num}; allowed: an integer >= 1")
     build = lambda task, phi0: random_systems(task, num, "high", args.scale, args.systems_seed, phi0)  # noqa: E731
     sections, every = [], {}
     for env in envs:
         groups = {
-            "wr2l train 2d": ensure_runs(s, env, "wr2l", s.seeds, params="2d")[None],
-            "wr2l train high": ensure_runs(s, env, "wr2l", s.seeds, params="high")[None],
+            **{f"wr2l train {t}": ensure_runs(s, env, "wr2l", s.seeds, params=t)[None] for t in args.train_sets},
             # The sampling baselines draw from the set the test varies, the setting the paper argues about.
             **baseline_groups(s, env, "high"),
         }
