@@ -7,6 +7,7 @@ import math
 import os
 import types
 
+import jax
 import pytest
 
 from wr2l_jax.train.budget import charge_budget, charged_steps_per_outer, simulated_steps
@@ -105,7 +106,8 @@ def test_a_figure_run_set_to_the_total_budget_has_its_iterations_charged(monkeyp
 
 def test_a_registered_algorithms_own_steps_are_counted_as_choosing():
     wr2l = preset("cartpole", "smoke").wr2l
-    trainer = types.SimpleNamespace(config=types.SimpleNamespace(algo="plus10", wr2l=wr2l), eval_env_steps=EVALUATION)
+    config = types.SimpleNamespace(algo="plus10", wr2l=wr2l)
+    trainer = types.SimpleNamespace(config=config, eval_env_steps=EVALUATION, bucket_pairs=wr2l.bucket_pairs)
     steps = simulated_steps(trainer, learning=1_000, outer=2, adversary=300)
     assert steps == {
         "learning": 1_000,
@@ -115,6 +117,20 @@ def test_a_registered_algorithms_own_steps_are_counted_as_choosing():
         "total": 1_000 + 300 + 2 * EVALUATION + BUCKET,
     }
     assert "choosing" not in simulated_steps(trainer, learning=1_000, outer=2, adversary=0)
+
+
+def test_a_builtin_without_a_ball_collects_no_bucket_and_counts_none():
+    """PPO reports W (0, at the reference) itself: its runs collect no bucket. An algorithm with a ball needs one,
+    and one that leaves W to the trainer (the toy's default) gets one (tests/test_toy_algorithm.py)."""
+    from wr2l_jax.train.algorithms import Algorithm
+
+    ppo, wr2l = (make_train(preset("cartpole", "smoke", algo=a)) for a in ("ppo", "wr2l"))
+    assert (ppo.bucket_pairs, wr2l.bucket_pairs) == (0, BUCKET)
+    assert ppo.collect_bucket(jax.random.PRNGKey(0)).actions.shape[0] == 0
+    assert simulated_steps(ppo, learning=1_000, outer=2, adversary=0)["bucket"] == 0
+    assert Algorithm(lambda context, state, key: None).uses_bucket
+    with pytest.raises(ValueError, match="uses_bucket = False with uses_ball = True"):
+        Algorithm(lambda context, state, key: None, uses_ball=True, uses_bucket=False)
 
 
 def test_phase_ones_charge_grows_with_the_candidate_starts_by_whole_survey_passes():

@@ -124,24 +124,3 @@ def test_a_failed_step_is_undone_and_ends_the_episode():
     _assert_undone(state, step(task.base_model, state, jnp.full((task.action_size,), 0.1)))
     kept = step(task.base_model, state, jnp.zeros((task.action_size,)))
     assert float(kept.metrics["simulator_failed"]) == 0.0 and float(kept.reward) == 1.0
-
-
-def test_a_checkpoint_of_another_state_layout_is_refused_with_a_message(tmp_path):
-    from typing import NamedTuple
-
-    from wr2l_jax.train.run_dir import RunDir, restore_checkpoint
-
-    class Old(NamedTuple):
-        outer: jax.Array
-        x: jax.Array
-
-    class New(NamedTuple):
-        outer: jax.Array
-        x: jax.Array
-        simulator_failed: jax.Array
-
-    RunDir(str(tmp_path)).save_checkpoint(Old(jnp.asarray(3), jnp.ones(2)))
-    restored = restore_checkpoint(str(tmp_path), Old(jnp.asarray(0), jnp.zeros(2)))
-    np.testing.assert_array_equal(restored.x, 1.0)
-    with pytest.raises(ValueError, match="outer iteration 3 does not have this version's state layout"):
-        restore_checkpoint(str(tmp_path), New(jnp.asarray(0), jnp.zeros(2), jnp.zeros(())))

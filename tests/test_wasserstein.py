@@ -32,6 +32,22 @@ def test_bucket_holds_live_states_of_a_random_policy(cartpole):
     assert int(bucket.states.steps.max()) > 5  # whole trajectories, not only reset states
 
 
+@pytest.mark.parametrize("env", ["cartpole", "hopper"])
+def test_an_empty_bucket_has_the_collected_buckets_layout_with_no_pairs(env):
+    task, key = make(env), jax.random.PRNGKey(0)
+    collected = jax.eval_shape(
+        lambda k: W.collect_bucket(task, task.base_model, k, num_envs=NUM_ENVS, num_steps=NUM_STEPS), key
+    )
+    empty = W.empty_bucket(task, task.base_model, key)
+    assert jax.tree.structure(empty) == jax.tree.structure(collected)
+    pairs = lambda b: [*jax.tree.leaves(b.states), b.actions]  # noqa: E731
+    for got, want in zip(pairs(empty), pairs(collected), strict=True):
+        assert (got.dtype, got.shape) == (want.dtype, (0, *want.shape[1:]))
+    scale, want = empty.state_scale, collected.state_scale
+    assert (scale.dtype, scale.shape) == (want.dtype, want.shape)
+    np.testing.assert_array_equal(empty.state_scale, 1.0)
+
+
 def test_deterministic_w_vanishes_at_the_reference_and_grows_quadratically(cartpole):
     *_, w = cartpole
     w = jax.jit(w)

@@ -95,6 +95,17 @@ def collect_bucket(
     return Bucket(states=states, actions=actions, state_scale=jnp.asarray(state_scale))
 
 
+def empty_bucket(task: Task, model: Any, key: jax.Array) -> Bucket:
+    """A bucket of no pairs, shaped as :func:`collect_bucket`'s with a leading ``[0]`` axis: for a run that measures
+    no W on a bucket (``Algorithm.uses_bucket``), so that its programs hold no bucket simulation to compile."""
+    state = jax.eval_shape(task.reset, model, key)
+    vector = jax.eval_shape(task.state_vector, state)
+    action = jax.eval_shape(lambda k: _uniform_actions(task, k, 1), key)  # [1, ...]
+    states = jax.tree.map(lambda leaf: jnp.zeros((0, *leaf.shape), leaf.dtype), state)
+    actions = jnp.zeros((0, *action.shape[1:]), action.dtype)
+    return Bucket(states=states, actions=actions, state_scale=jnp.ones(vector.shape, vector.dtype))
+
+
 def _expand(done: jax.Array, leaf: jax.Array) -> jax.Array:
     """``done`` ``[N]`` broadcast against a ``[N, ...]`` leaf."""
     return done.reshape(done.shape + (1,) * (leaf.ndim - done.ndim))

@@ -1,8 +1,8 @@
 """The compile report: how big each program of a training run is, and how long XLA takes to compile it cold.
 
 For one task and preset, every program a run compiles (``init`` as a run compiles it: the bucket's collection, then
-H0, the ball and its probe set from it; the PPO baseline's training chunk; the WR²L training chunk; one evaluation
-chunk) is lowered with ``jax.jit(...).lower`` and reported as:
+H0, the ball and its probe set from it; the PPO baseline's init and training chunk; the WR²L training chunk; one
+evaluation chunk) is lowered with ``jax.jit(...).lower`` and reported as:
 
 - ``ops``: StableHLO operations after inlining every call (XLA inlines each call site, so a function called
   from three places counts three times: this is the size XLA compiles);
@@ -180,7 +180,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     evaluator = Evaluator(wr2l.task, systems.parameterization, deterministic_act(wr2l.learner), episodes, 1000)
     chunk = chunk_size_for(len(systems) + 1, episodes)
     phis = jax.ShapeDtypeStruct((chunk, systems.parameterization.size), jax.numpy.result_type(float))
-    pairs = wr2l.config.wr2l.bucket_pairs
+    pairs = wr2l.bucket_pairs
     return [
         Program("bucket", "init: the bucket", wr2l.collect_bucket, (wr2l.bucket_key(key),), once_pairs=pairs),
         Program(
@@ -190,6 +190,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
             (key, wr2l_state.bucket),  # init's own bucket: its shapes without a second trace
             once_pairs=pairs,
         ),
+        Program("ppo_init", "PPO init (its resets; no bucket)", ppo.init, (key,), once_pairs=ppo.bucket_pairs),
         Program("ppo", "PPO chunk", ppo.train_chunk, (ppo_state,)),
         Program("wr2l", "WR²L chunk", wr2l.train_chunk, (wr2l_state,)),
         Program(
@@ -201,7 +202,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     ]
 
 
-PROGRAMS = ("bucket", "init", "ppo", "wr2l", "evaluation")  # the keys of training_programs' rows, in order
+PROGRAMS = ("bucket", "init", "ppo_init", "ppo", "wr2l", "evaluation")  # the keys of training_programs' rows, in order
 
 
 def run_report(

@@ -107,6 +107,10 @@ class Algorithm:
       per_episode_systems: the PPO worlds draw their system at every episode start and keep it to its end
         (:class:`~wr2l_jax.train.randomization.RandomizedTask`); ``worlds`` then returns a ``Systems``.
       uses_ball: estimate H0 and the Wasserstein ball at init (Phase I needs them).
+      uses_bucket: collect the (s, a) bucket at init, which W is measured on: needed with ``uses_ball`` and where
+        ``worlds`` leaves ``wasserstein_measured`` to the trainer; False for an algorithm that reports it itself
+        (the built-ins without a ball, which stay at the reference: their runs then simulate and compile no
+        bucket).
       uses_probes: hold the ball's probe set to the measured W at init (``TrainerState.probes``), for an algorithm
         that reports the return on it (WR²L's ``return_probes_min``); the others skip that bucket simulation.
       learner: ``(TrainConfig.learner, task) -> Learner`` (:class:`wr2l_jax.learner.Learner`) for a Phase II
@@ -122,12 +126,17 @@ class Algorithm:
     worlds: Callable[[Context, TrainerState, jax.Array], Worlds]
     per_episode_systems: bool = False
     uses_ball: bool = False
+    uses_bucket: bool = True
     uses_probes: bool = False
     learner: Callable[[Any, Task], Learner] | None = None
     learner_config: type | None = None
     default: Callable[[str], Any] | None = None
     on_ppo_shapes: Callable[[Any, Any, int], Any] | None = None
     detail: Callable[[Any], str] | None = None
+
+    def __post_init__(self):
+        if self.uses_ball and not self.uses_bucket:
+            raise ValueError("uses_bucket = False with uses_ball = True; allowed: a ball is estimated on the bucket")
 
 
 def wr2l_survey(context: Context, state: TrainerState) -> Survey:
@@ -216,17 +225,21 @@ def lazy_learner(ref: str) -> Callable[[Any, Task], Learner]:
 
 
 WR2L = Algorithm(_wr2l, uses_ball=True, uses_probes=True, detail=_wr2l_detail)
-PPO_AT_PHI0 = Algorithm(_nominal)
-DOMAIN_RANDOMIZATION = Algorithm(_domain_randomization, per_episode_systems=True, detail=_randomized)
+PPO_AT_PHI0 = Algorithm(_nominal, uses_bucket=False)
+DOMAIN_RANDOMIZATION = Algorithm(_domain_randomization, per_episode_systems=True, uses_bucket=False, detail=_randomized)
 DR_OVER_BALL = Algorithm(
     _ball_randomization, per_episode_systems=True, uses_ball=True, detail=lambda c: f"ε={c.wr2l.epsilon:g}"
 )
 EPOPT = Algorithm(
-    _epopt, per_episode_systems=True, detail=lambda c: f"{_randomized(c)} worst {c.randomization.fraction:g}"
+    _epopt,
+    per_episode_systems=True,
+    uses_bucket=False,
+    detail=lambda c: f"{_randomized(c)} worst {c.randomization.fraction:g}",
 )
 EPOPT_TRAJECTORY = Algorithm(
     _domain_randomization,
     per_episode_systems=True,
+    uses_bucket=False,
     learner=lazy_learner("wr2l_jax.baselines.epopt:make_trajectory_cvar"),
     learner_config=TrajectoryCVaRConfig,
     default=presets.trajectory_cvar,
@@ -235,6 +248,7 @@ EPOPT_TRAJECTORY = Algorithm(
 )
 TRPO = Algorithm(
     _nominal,
+    uses_bucket=False,
     learner=lazy_learner("wr2l_jax.baselines.trpo:make_trpo"),
     learner_config=TRPOConfig,
     default=presets.trpo,
@@ -242,6 +256,7 @@ TRPO = Algorithm(
 )
 RARL = Algorithm(
     _nominal,
+    uses_bucket=False,
     learner=lazy_learner("wr2l_jax.baselines.rarl:make_rarl"),
     learner_config=RARLConfig,
     default=presets.rarl,
@@ -249,9 +264,14 @@ RARL = Algorithm(
     detail=lambda c: f"F={c.learner.adv_force:g}",
 )
 DDPG = Algorithm(
-    _nominal, learner=lazy_learner("wr2l_jax.baselines.ddpg:make_ddpg"), learner_config=DDPGConfig, default=presets.ddpg
+    _nominal,
+    uses_bucket=False,
+    learner=lazy_learner("wr2l_jax.baselines.ddpg:make_ddpg"),
+    learner_config=DDPGConfig,
+    default=presets.ddpg,
 )
 _ALPHA = dict(
+    uses_bucket=False,
     learner=lazy_learner("wr2l_jax.baselines.action_robust:make_action_robust"),
     learner_config=ActionRobustConfig,
     detail=lambda c: f"α={float(c.learner.hyper.alpha):g}",

@@ -11,9 +11,9 @@ Every outer iteration simulates env steps for up to four purposes:
 - ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps``; WR²L plays it as
   a lane of Phase I's first batch, the others in a rollout of its own).
 
-plus ``bucket``, the (s, a) pairs collected once at φ0. An algorithm registered beside these
-(:func:`wr2l_jax.train.algorithms.register`) that reports ``adversary_env_steps`` has them counted as
-``choosing`` (and not charged by a budget mode, which cannot know them before the run). Not counted: the
+plus ``bucket``, the (s, a) pairs collected once at φ0 (none where ``Algorithm.uses_bucket`` is off). An algorithm
+registered beside these (:func:`wr2l_jax.train.algorithms.register`) that reports ``adversary_env_steps`` has them
+counted as ``choosing`` (and not charged by a budget mode, which cannot know them before the run). Not counted: the
 simulation behind H0's estimate and the measured-W probes of Phase I's line search (successors of the bucket
 pairs, one step each), nor what is measured once after training (:mod:`wr2l_jax.train.ball_check`: the held-out
 bucket, the measured reach), which informs no training.
@@ -116,7 +116,7 @@ def simulated_steps(
     if config.algo in CHARGED or choosing:
         steps[CHARGED.get(config.algo, ("choosing",))[0]] = choosing
     steps["evaluation"] = evaluation
-    steps["bucket"] = config.wr2l.bucket_pairs
+    steps["bucket"] = trainer.bucket_pairs
     total = sum(steps.values())
     if used is not None:
         steps["learning_used"] = int(used)

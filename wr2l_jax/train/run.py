@@ -276,7 +276,7 @@ def _compiled_once(fn, bucket_pairs: int, *args):
 
 def _bucket_pairs(trainer: Trainer, runs: int) -> int:
     """The (s, a) pairs of ``runs`` runs' buckets together."""
-    return runs * trainer.config.wr2l.bucket_pairs
+    return runs * trainer.bucket_pairs
 
 
 class _Collect:
@@ -299,11 +299,9 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, coll
     config, n = configs[0], len(configs)
     keys = _stack([jax.random.PRNGKey(c.seed) for c in configs])
     epsilons = _stack([jnp.asarray(c.wr2l.epsilon, jnp.float32) for c in configs])
-    what = (
-        f"{config.algo} {config.env}: {n} run(s); collecting the bucket"
-        f"{' and estimating H0 (' + config.wr2l.hessian + ')' if trainer.algorithm.uses_ball else ''}, "
-        f"resetting {config.ppo.static.num_envs} worlds"
-    )
+    ball = f" and estimating H0 ({config.wr2l.hessian})" if trainer.algorithm.uses_ball else ""
+    bucket = f"collecting the bucket{ball}, " if trainer.algorithm.uses_bucket else ""
+    what = f"{config.algo} {config.env}: {n} run(s); {bucket}resetting {config.ppo.static.num_envs} worlds"
     with phase(what, progress, short=f"{config.algo} {config.env}: initialising"):
         buckets = collect(vectorize(trainer.bucket_key)(keys))
         init = _compiled_once(vectorize(trainer.init_from_bucket), _bucket_pairs(trainer, n), keys, buckets, epsilons)

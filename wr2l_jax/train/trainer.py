@@ -57,6 +57,7 @@ from wr2l_jax.train.state import TrainerState, iteration_keys
 from wr2l_jax.wasserstein import (
     Bucket,
     collect_bucket,
+    empty_bucket,
     gauss_newton_hessian,
     paired_wasserstein_objective,
     wasserstein_objective,
@@ -108,8 +109,17 @@ class Trainer:
         """Env steps simulated per outer iteration by the return-at-φ0 metric."""
         return self.config.wr2l.episodes * self.config.wr2l.episode_steps
 
+    @property
+    def bucket_pairs(self) -> int:
+        """The (s, a) pairs one run's bucket holds: ``WR2LConfig.bucket_pairs``, none for an algorithm that measures
+        no W on it (``Algorithm.uses_bucket``)."""
+        return self.config.wr2l.bucket_pairs if self.algorithm.uses_bucket else 0
+
     def collect_bucket(self, key: jax.Array) -> Bucket:
-        """The (s, a) bucket at φ0 (uniform random actions), scaled as ``WR2LConfig.state_scale`` says."""
+        """The (s, a) bucket at φ0 (uniform random actions), scaled as ``WR2LConfig.state_scale`` says; an empty
+        one, simulating nothing, for an algorithm that measures no W on it (``Algorithm.uses_bucket``)."""
+        if not self.algorithm.uses_bucket:
+            return empty_bucket(self.task, self.nominal_model, key)
         cfg = self.config.wr2l
         return collect_bucket(
             self.task,
