@@ -20,6 +20,7 @@ from common import parser, setup
 from wr2l_jax.envs import make
 from wr2l_jax.evaluation.figures import (
     baseline_groups,
+    episodes_note,
     evaluate_and_plot,
     overrides_note,
     progress_note,
@@ -57,8 +58,7 @@ def main() -> None:
     )
     notes = (
         f"{env}, preset `{s.preset}`, pole length {sweep.low}–{sweep.high} m ({sweep.num} systems), "
-        f"{s.size.episodes} episodes of at most {min(s.size.max_steps, make(env).max_steps)} steps per system, "
-        "deterministic policies. "
+        f"{episodes_note(s.size, min(s.size.max_steps, make(env).max_steps))}, deterministic policies. "
         f"Mean ± std over seeds. Plot: `{png}`."
     )
     notes += overrides_note(s)

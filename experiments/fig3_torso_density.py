@@ -16,6 +16,7 @@ from common import parser, setup
 
 from wr2l_jax.evaluation.figures import (
     baseline_groups,
+    episodes_note,
     evaluate_and_plot,
     overrides_note,
     progress_note,
@@ -48,7 +49,7 @@ def main() -> None:
         sections.append((f"{env} (plot `{png}`)", table_rows(results)))
     notes = (
         f"Preset `{s.preset}`; torso density {sweep.low:g}–{sweep.high:g} kg/m³ ({sweep.num} systems), "
-        f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+        f"{episodes_note(s.size)}, deterministic policies. "
         f"Mean ± std over seeds."
     )
     notes += overrides_note(s)

@@ -19,6 +19,7 @@ from common import parser, setup
 
 from wr2l_jax.evaluation.figures import (
     baseline_groups,
+    episodes_note,
     evaluate_and_plot,
     overrides_note,
     progress_note,
@@ -77,7 +78,7 @@ def main() -> None:
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
     notes = (
         f"Preset `{s.preset}`; each axis {RANGE[0]}–{RANGE[1]}× φ0 ({s.size.points}² systems), "
-        f"{s.size.episodes} episodes of at most {s.size.max_steps} steps per system, deterministic policies. "
+        f"{episodes_note(s.size)}, deterministic policies. "
         f"Mean ± std over seeds; heat maps show the mean over seeds."
     )
     notes += overrides_note(s)

@@ -20,6 +20,7 @@ from common import parser, setup
 from wr2l_jax.evaluation.figures import (
     baseline_groups,
     ensure_runs,
+    episodes_note,
     evaluate_and_plot,
     overrides_note,
     progress_note,
@@ -69,8 +70,8 @@ def main() -> None:
         sections.append((f"{env} (plot `{name}`)", table_rows(results)))
     notes = (
         f"Preset `{s.preset}`; {num} random systems, every `high` parameter φ0·(1 + {args.scale:g}·U[-1, 1]) "
-        f"clipped to its bounds (seed {args.systems_seed}), {s.size.episodes} episodes of at most "
-        f"{s.size.max_steps} steps per system, deterministic policies. Mean ± std over seeds."
+        f"clipped to its bounds (seed {args.systems_seed}), {episodes_note(s.size)}, deterministic policies. "
+        "Mean ± std over seeds."
     )
     notes += overrides_note(s)
     if s.as_they_stand:

@@ -201,3 +201,11 @@ def test_as_they_stand_leaves_out_a_run_with_only_inits_checkpoint(tmp_path):
     assert ensure_runs(s, "cartpole", "ppo", [0]) == {None: None}
     run.save_checkpoint(state.replace(outer=state.outer + 1))
     assert ensure_runs(s, "cartpole", "ppo", [0]) == {None: [run.path]}
+
+
+def test_the_notes_say_episode_or_episodes_as_the_test_has():
+    from wr2l_jax.evaluation.figures import EvalSize, episodes_note
+
+    one = EvalSize(episodes=1, max_steps=400, points=5, random=1000)
+    assert episodes_note(one) == "1 episode of at most 400 steps per system"
+    assert episodes_note(EvalSize(20, 1000, 28, 1000), 500) == "20 episodes of at most 500 steps per system"

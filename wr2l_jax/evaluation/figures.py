@@ -304,6 +304,12 @@ def table_rows(groups: dict[str, list[RunEvaluation]]) -> list[list[str]]:
     return rows
 
 
+def episodes_note(size: EvalSize, max_steps: int | None = None) -> str:
+    """``N episode(s) of at most M steps per system`` of the test (``max_steps``: a cap below the size's)."""
+    steps = size.max_steps if max_steps is None else max_steps
+    return f"{size.episodes} episode{'' if size.episodes == 1 else 's'} of at most {steps} steps per system"
+
+
 def overrides_note(s: Setup) -> str:
     """A sentence naming the ``--set`` changes every run of the figure was trained with (empty without)."""
     if not s.overrides:
