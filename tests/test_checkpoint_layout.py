@@ -30,16 +30,14 @@ def test_a_checkpoint_of_another_state_layout_is_refused_with_a_message(tmp_path
         restore_checkpoint(str(tmp_path), New(jnp.asarray(0), jnp.zeros(2), jnp.zeros(())))
 
 
-def test_a_leaf_written_before_the_layout_held_it_empty_is_left_out():
+def test_a_leaf_written_before_the_layout_held_it_empty_is_left_out(tmp_path):
     """A ball-less run's bucket had pairs before 2026-12-18: its checkpoint restores into today's empty bucket;
     any other change of a leaf's shape is still refused."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as out:
-        RunDir(out).save_checkpoint(Old(jnp.asarray(3), jnp.ones(2)))
-        restored = restore_checkpoint(out, Old(jnp.asarray(0), jnp.zeros((0,))))
-        assert int(restored.outer) == 3 and restored.x.shape == (0,)
-        with pytest.raises(ValueError, match="stored shape: \\(2,\\)"):  # orbax's own refusal names both shapes
-            restore_checkpoint(out, Old(jnp.asarray(0), jnp.zeros(3)))
-        with pytest.raises(ValueError, match="does not have this version's state layout"):
-            restore_checkpoint(out, (jnp.zeros(()),))  # a written leaf past the template's: another layout
+    out = str(tmp_path)
+    RunDir(out).save_checkpoint(Old(jnp.asarray(3), jnp.ones(2)))
+    restored = restore_checkpoint(out, Old(jnp.asarray(0), jnp.zeros((0,))))
+    assert int(restored.outer) == 3 and restored.x.shape == (0,)
+    with pytest.raises(ValueError, match="stored shape: \\(2,\\)"):  # orbax's own refusal names both shapes
+        restore_checkpoint(out, Old(jnp.asarray(0), jnp.zeros(3)))
+    with pytest.raises(ValueError, match="does not have this version's state layout"):
+        restore_checkpoint(out, (jnp.zeros(()),))  # a written leaf past the template's: another layout

@@ -52,33 +52,30 @@ def restore_checkpoint(path: str, template: Any, step: int | None = None) -> Any
     except ValueError as err:
         if not any(sign in str(err) for sign in ("Structure mismatch", "structures do not match")):  # orbax's two
             raise
-        saved = _written_beside_empties(manager, step, template)
-        if saved is not None:
-            return _restore_leaves(template, saved)
-        raise ValueError(
-            f"{path}: the checkpoint of outer iteration {step} does not have this version's state layout "
-            f"({len(leaves)} leaves; states gained a leaf per world for `simulator_failed` on 2026-12-18); allowed: "
-            "a checkpoint written by this version (an older run's summary and cached evaluations still read)"
-        ) from None
+        saved = _written_beside_empties(manager, step, leaves, len(jax.tree.leaves(template)))
+        if saved is None:
+            raise ValueError(
+                f"{path}: the checkpoint of outer iteration {step} does not have this version's state layout "
+                f"({len(leaves)} leaves; states gained a leaf per world for `simulator_failed` on 2026-12-18); "
+                "allowed: a checkpoint written by this version (an older run's summary and cached evaluations still "
+                "read)"
+            ) from None
     return _restore_leaves(template, saved)
 
 
-def _written_beside_empties(manager: ocp.CheckpointManager, step: int, template: Any) -> dict[str, Any] | None:
-    """The checkpoint's leaves as written where they are ``template``'s non-empty leaves, shape and dtype alike, and
-    leaves the template holds empty: a run of a built-in algorithm without a ball saved before its bucket held no
-    pairs (2026-12-18) wrote the bucket's leaves, which it never reads. None for any other difference."""
+def _written_beside_empties(
+    manager: ocp.CheckpointManager, step: int, leaves: dict[str, Any], count: int
+) -> dict[str, Any] | None:
+    """The checkpoint's leaves as written where they hold ``leaves`` (a template's non-empty leaves,
+    :func:`leaves_to_save`), shape and dtype alike, and otherwise only leaves at positions below ``count`` (the
+    template's leaf count) that the template holds empty: a run of a built-in algorithm without a ball saved before
+    its bucket held no pairs (2026-12-18) wrote the bucket's leaves, which it never reads. None for any other
+    difference."""
     written = manager.restore(step, args=ocp.args.StandardRestore())
-    expected = jax.tree.leaves(template)
-    for key, leaf in written.items():
-        i = int(key.removeprefix("leaf_"))
-        if i >= len(expected):
-            return None
-        want = expected[i]
-        empty = not math.prod(np.shape(want))
-        if not empty and (np.shape(leaf), np.dtype(leaf.dtype)) != (np.shape(want), np.dtype(want.dtype)):
-            return None
-    needed = leaves_to_save(template)
-    return written if all(key in written for key in needed) else None
+    same = lambda a, b: (np.shape(a), np.dtype(a.dtype)) == (np.shape(b), np.dtype(b.dtype))  # noqa: E731
+    held = all(key in written and same(written[key], leaf) for key, leaf in leaves.items())
+    extra_in_place = all(int(key.removeprefix("leaf_")) < count for key in written.keys() - leaves.keys())
+    return written if held and extra_in_place else None
 
 
 class RunDir:
