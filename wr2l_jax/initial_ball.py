@@ -25,7 +25,7 @@ from wr2l_jax.coords import Coords
 from wr2l_jax.envs.base import Task
 from wr2l_jax.envs.params import Parameterization
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite
-from wr2l_jax.wasserstein import Bucket, gauss_newton_matrix, mean_squared_distance, successors_at
+from wr2l_jax.wasserstein import Bucket, gauss_newton_matrix, lane_successors, mean_squared_distance, tiled_pairs
 
 
 class InitialBall(NamedTuple):
@@ -57,15 +57,12 @@ def initial_ball(
     d = coords.reference.shape[0]
     dtype = coords.reference.dtype
     unit_tangents = jnp.concatenate([jnp.eye(d, dtype=dtype), jnp.zeros((d, d), dtype)])  # [2d, d]
-    lanes = jax.tree.map(lambda leaf: jnp.broadcast_to(leaf, (2 * d, *leaf.shape)), bucket.states)
-
-    def lane(x, t, states, clip):
-        at = lambda y, s: successors_at(task, parameterization, coords, bucket.replace(states=s))(y, clip)
-        return jax.jvp(at, (x, states), (t, _zero_tangents(states)))
+    states, actions = tiled_pairs(bucket, 2 * d)
+    at = lane_successors(task, parameterization, coords, bucket)
 
     def simulate(points, tangents, clip):
         """``[2d, d]`` points and tangents -> ``([2d, B, n], [2d, B, n])`` successors and their derivatives."""
-        return jax.vmap(lane, in_axes=(0, 0, 0, None))(points, tangents, lanes, clip)
+        return jax.jvp(lambda x, s: at(x, s, actions, clip), (points, states), (tangents, _zero_tangents(states)))
 
     def from_jacobian(carry: _Pass, values, derivatives) -> _Pass:
         # Unclipped at φ0: a parameter whose reference sits on its bound gets its one-sided derivative.

@@ -113,26 +113,55 @@ def _expand(done: jax.Array, leaf: jax.Array) -> jax.Array:
 
 def scaled_successors(task: Task, model: Any, bucket: Bucket) -> jax.Array:
     """``[B, n]`` the successor state vector of every bucket pair under ``model``, divided by the bucket's scale."""
-    successor = lambda s, a: task.state_vector(task.step(model, s, a))
-    return jax.vmap(successor)(bucket.states, bucket.actions) / bucket.state_scale
+    successor = lambda s, a: _scaled_successor(task, model, s, a, bucket.state_scale)
+    return jax.vmap(successor)(bucket.states, bucket.actions)
 
 
-def successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket):
-    """``(x [d], clip) -> [B, n]`` scaled successors at normalised parameters, clipped into the physical bounds first
-    where ``clip`` (a bool, traced or not); unclipped for derivatives at a bound, where a clip would halve them.
-    One function for both, so a program that needs both (:mod:`wr2l_jax.initial_ball`) holds one copy of the step."""
+def _scaled_successor(task: Task, model: Any, state, action, state_scale: jax.Array) -> jax.Array:
+    """``[n]`` one pair's successor state vector under ``model``, divided by ``state_scale``."""
+    return task.state_vector(task.step(model, state, action)) / state_scale
 
-    def at(x: jax.Array, clip) -> jax.Array:
-        inside = jnp.where(clip, coords.clip(x), x)
-        return scaled_successors(task, parameterization.apply(task.base_model, coords.to_physical(inside)), bucket)
+
+def _model_at(task: Task, parameterization: Parameterization, coords: Coords, x: jax.Array, clip) -> Any:
+    """The model at normalised ``x`` ``[d]``, clipped into the physical bounds first where ``clip``."""
+    inside = jnp.where(clip, coords.clip(x), x)
+    return parameterization.apply(task.base_model, coords.to_physical(inside))
+
+
+def tiled_pairs(bucket: Bucket, lanes: int) -> tuple[Any, jax.Array]:
+    """The bucket's states and actions repeated ``lanes`` times, ``[lanes · B]`` (lane-major): the pairs of
+    :func:`lane_successors`."""
+    tile = lambda leaf: jnp.broadcast_to(leaf, (lanes, *leaf.shape)).reshape((lanes * leaf.shape[0], *leaf.shape[1:]))
+    return jax.tree.map(tile, bucket.states), tile(bucket.actions)
+
+
+def lane_successors(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket):
+    """``(x [L, d], states [L·B], actions [L·B], clip) -> [L, B, n]``: the bucket's scaled successors under each of
+    ``L`` normalised points (clipped where ``clip``), given the bucket's pairs tiled ``L`` times
+    (:func:`tiled_pairs`; arguments, so a ``jvp`` can take the states' tangents).
+
+    The ``L · B`` simulations are one batch, each pair with its lane's model, rather than a batch of lanes of
+    batches of pairs: JAX traces and batches the step (and its JVP) once per ``vmap`` level, so one level halves a
+    program's trace. Each pair builds its lane's model itself; inside the one ``vmap`` the model's fields that do
+    not depend on ``x`` stay unbatched, where a batch of lane models repeated per pair would hold ``L · B`` copies."""
+    pairs = bucket.actions.shape[0]
+
+    def one(x, state, action, clip):
+        return _scaled_successor(
+            task, _model_at(task, parameterization, coords, x, clip), state, action, bucket.state_scale
+        )
+
+    def at(x, states, actions, clip):
+        flat = jax.vmap(one, in_axes=(0, 0, 0, None))(jnp.repeat(x, pairs, axis=0), states, actions, clip)
+        return flat.reshape((x.shape[0], pairs, *flat.shape[1:]))
 
     return at
 
 
 def _successors_at(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket, clip=True):
-    """``x [d] -> [B, n]``: :func:`successors_at` with ``clip`` fixed."""
-    at = successors_at(task, parameterization, coords, bucket)
-    return lambda x: at(x, clip)
+    """``x [d] -> [B, n]`` scaled successors at normalised parameters, clipped into the physical bounds first where
+    ``clip``; unclipped for derivatives at a bound, where a clip would halve them."""
+    return lambda x: scaled_successors(task, _model_at(task, parameterization, coords, x, clip), bucket)
 
 
 def mean_squared_distance(successors: jax.Array, reference: jax.Array) -> jax.Array:
@@ -162,10 +191,11 @@ def paired_wasserstein_objective(
     """The same ``W(x) -> []`` as :func:`wasserstein_objective`, with the reference successors simulated beside
     those at ``x`` in one batch of two models at every call: twice the bucket simulation per call, but one copy of
     the step in a compiled program (for programs whose compile time matters more than a bucket step: the trainer)."""
-    successors = _successors_at(task, parameterization, coords, bucket)
+    at = lane_successors(task, parameterization, coords, bucket)
+    states, actions = tiled_pairs(bucket, 2)
 
     def objective(x: jax.Array) -> jax.Array:
-        reference, at_x = jax.vmap(successors)(jnp.stack([jnp.zeros_like(x), x]))
+        reference, at_x = at(jnp.stack([jnp.zeros_like(x), x]), states, actions, True)
         return mean_squared_distance(at_x, reference)
 
     return objective

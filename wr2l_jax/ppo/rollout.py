@@ -119,8 +119,11 @@ def reset_worlds(task: Task, model: Any, keys: jax.Array, model_axes: Any = None
         action = jnp.zeros(keys.shape[:1], jnp.int32)
     else:
         action = jnp.zeros((keys.shape[0], task.action_size), jnp.float32)
-    stepped = jax.eval_shape(jax.vmap(task.step, in_axes=(model_axes, 0, 0)), model, env, action)
-    return shard_batch(env.replace(metrics=jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), stepped.metrics)))
+    # One world's step, not the batch's: the step's shapes need no batching of its trace.
+    one = lambda tree: jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
+    stepped = jax.eval_shape(task.step, model if model_axes is None else one(model), one(env), one(action))
+    zeros = lambda s: jnp.zeros((keys.shape[0], *s.shape), s.dtype)
+    return shard_batch(env.replace(metrics=jax.tree.map(zeros, stepped.metrics)))
 
 
 @dataclasses.dataclass(frozen=True)
