@@ -85,15 +85,18 @@ class GymSpec:
 
 
 def simulator_failed(data: mjx.Data) -> jax.Array:
-    """``[]`` bool: the simulated ``qpos`` or ``qvel`` is not finite.
+    """``[]`` bool: MuJoCo's own test of an unstable simulation (``mj_checkPos``, ``mj_checkVel``, ``mj_checkAcc``):
+    a ``qpos``, ``qvel`` or ``qacc`` that is NaN or beyond ±``mjMAXVAL``.
 
-    MJX computes in float32 and can return NaN where MuJoCo in float64 does not: hopper at a ground friction of
-    0.010 and a torso density of 2,414 from one falling state (``tests/test_simulator_failure.py``), found by an
-    adversary at its friction bound, turned a PPO batch's rewards and then the policy NaN. The step is then
-    undone and ends the episode, so one failed step cannot poison a batch; runs count them
-    (``simulator_failures``).
+    C MuJoCo warns and resets its data there; MJX checks nothing. Two cases are recorded
+    (``tests/test_simulator_failure.py``): MJX (float32) returned NaN from a falling hopper at a ground friction of
+    0.010 and a torso density of 2,414, where C MuJoCo (float64) steps finitely, and the reward made the policy NaN;
+    halfcheetah at a quarter of its ground friction went unstable in both simulators alike, finite in MJX until its
+    velocities passed 10⁷, and one test episode's return reached 10⁹. The step is then undone and ends the episode,
+    so one failed step cannot poison a batch or a mean; runs count them (``simulator_failures``).
     """
-    return ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
+    sane = lambda x: jnp.all(jnp.abs(x) <= mujoco.mjMAXVAL)  # NaN compares false
+    return ~(sane(data.qpos) & sane(data.qvel) & sane(data.qacc))
 
 
 class MjxTask(Task):
@@ -152,11 +155,11 @@ class MjxTask(Task):
         )
 
     def step(self, model: mjx.Model, state: EnvState, action: jax.Array) -> EnvState:
-        """One step; a step whose simulation is not finite ends the episode as a simulator failure (see
-        :func:`simulator_failed`): the state before it, no reward, ``metrics["simulator_failed"] = 1``."""
+        """One step; a step whose simulation fails MuJoCo's stability test in any substep ends the episode as a
+        simulator failure (see :func:`simulator_failed`): the state before it, no reward,
+        ``metrics["simulator_failed"] = 1``."""
         before = state.physics
-        simulated = self.simulate(model, before, action)
-        failed = simulator_failed(simulated)
+        simulated, failed = self.simulate(model, before, action)
         after = jax.tree.map(lambda b, a: jnp.where(failed, b, a), before, simulated)
         reward, terminated, metrics = self.reward_and_termination(before, after, action)
         reward = jnp.where(failed, jnp.zeros_like(reward), reward)
@@ -174,11 +177,17 @@ class MjxTask(Task):
             metrics=metrics,
         )
 
-    def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> mjx.Data:
-        """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``)."""
+    def simulate(self, model: mjx.Model, data: mjx.Data, action: jax.Array) -> tuple[mjx.Data, jax.Array]:
+        """``frame_skip`` simulator steps with ``ctrl = action`` (MuJoCo clamps it to ``ctrlrange``), and ``[]``
+        bool whether any of them failed :func:`simulator_failed` (MuJoCo checks every one)."""
         data = data.replace(ctrl=action.astype(data.ctrl.dtype))
         step = traced_once(self, MJX_STEP_NAME, self.physics_step)
-        return jax.lax.fori_loop(0, self.spec.frame_skip, lambda _, d: step(model, d), data)
+
+        def substep(_, carry):
+            stepped = step(model, carry[0])
+            return stepped, carry[1] | simulator_failed(stepped)
+
+        return jax.lax.fori_loop(0, self.spec.frame_skip, substep, (data, jnp.zeros((), bool)))
 
     def state_vector(self, state: EnvState) -> jax.Array:
         return jnp.concatenate([state.physics.qpos, state.physics.qvel])

@@ -87,7 +87,8 @@ class RolloutState:
 @struct.dataclass
 class EpisodeStats:
     """Episodes that ended during one rollout (``[]`` each); ``simulator_failures``: steps of it whose simulation
-    was not finite (each undone and ending its episode, :func:`wr2l_jax.envs.mjx_tasks.simulator_failed`)."""
+    failed MuJoCo's stability test (each undone and ending its episode,
+    :func:`wr2l_jax.envs.mjx_tasks.simulator_failed`)."""
 
     count: jax.Array
     return_sum: jax.Array

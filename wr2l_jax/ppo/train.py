@@ -135,7 +135,7 @@ class PPO(Learner[PPOState]):
         Once ``state.stopped`` (the entropy rule fired) it returns ``state`` unchanged, with NaN metrics apart
         from ``env_steps``, ``stopped`` and the counts (0). ``metrics`` are ``[]`` scalars: ``episode_return``
         (mean over episodes that ended in this rollout, NaN if none), ``episode_length``, ``episodes``,
-        ``simulator_failures`` (steps undone as not finite), the loss terms, ``entropy``, ``approx_kl``,
+        ``simulator_failures`` (steps undone as unstable), the loss terms, ``entropy``, ``approx_kl``,
         ``clip_fraction``, ``grad_norm``, ``learning_rate``, ``env_steps``, ``stopped``.
         """
         # Traced once for both its output's shapes and the branch that runs it.
