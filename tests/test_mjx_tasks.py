@@ -7,6 +7,7 @@ amplified by contacts. One jitted step per task is shared by every test of the m
 from __future__ import annotations
 
 import copy
+import os
 
 import chex
 import gymnasium
@@ -18,6 +19,7 @@ import pytest
 
 from tests.mujoco_oracle import compiled_model, rollout
 from wr2l_jax.envs import make
+from wr2l_jax.envs.mjx_tasks import ASSETS, load_mj_model, set_profile
 from wr2l_jax.tasks import TASKS
 
 # The MJX tasks, each against the Gymnasium environment its table entry names (the id exported policies drive).
@@ -224,3 +226,19 @@ def test_changing_phi_does_not_retrace(tasks):
     chex.clear_trace_counter()
     for length in (0.4, 0.6, 1.2, 2.5):
         apply_and_step(jnp.array([length]))
+
+
+@pytest.mark.parametrize("name", sorted(GYM_IDS))
+def test_the_xml_loads_without_settotalmass_into_the_same_model(name, capfd):
+    # halfcheetah's XML sets `settotalmass`, which MuJoCo 4 deprecates with a warning at every compile.
+    task_class = type(make(name))
+    capfd.readouterr()
+    loaded = load_mj_model(task_class.spec.xml, "gym")
+    assert "settotalmass" not in "".join(capfd.readouterr())
+    direct = set_profile(mujoco.MjModel.from_xml_path(os.path.join(ASSETS, task_class.spec.xml)), "gym")
+    fields = [f for f in dir(direct) if not f.startswith("_") and isinstance(getattr(direct, f), np.ndarray)]
+    assert len(fields) > 100
+    for field in fields:
+        np.testing.assert_array_equal(getattr(loaded, field), getattr(direct, field), err_msg=field)
+    for field in ("timestep", "iterations", "ls_iterations", "integrator", "cone", "solver"):
+        assert getattr(loaded.opt, field) == getattr(direct.opt, field), field

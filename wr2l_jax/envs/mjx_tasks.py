@@ -69,8 +69,20 @@ def set_profile(m: mujoco.MjModel, profile: str) -> mujoco.MjModel:
 
 
 def load_mj_model(xml: str, profile: str) -> mujoco.MjModel:
-    """The CPU model of a task's XML with a solver profile applied."""
-    return set_profile(mujoco.MjModel.from_xml_path(os.path.join(ASSETS, xml)), profile)
+    """The CPU model of a task's XML with a solver profile applied.
+
+    An XML's ``settotalmass`` (halfcheetah's) is applied as MuJoCo 4's deprecation message asks, which it prints and
+    appends to a ``MUJOCO_LOG.TXT`` in the working directory at every compile that meets the attribute: compiled
+    without it, then ``mj_setTotalmass`` and ``mj_setConst``. The model is the same to the bit
+    (``tests/test_mjx_tasks.py``)."""
+    spec = mujoco.MjSpec.from_file(os.path.join(ASSETS, xml))
+    total = spec.compiler.settotalmass
+    spec.compiler.settotalmass = -1.0  # MuJoCo's "unset"
+    model = spec.compile()
+    if total > 0:
+        mujoco.mj_setTotalmass(model, total)
+        mujoco.mj_setConst(model, mujoco.MjData(model))
+    return set_profile(model, profile)
 
 
 @dataclasses.dataclass(frozen=True)
