@@ -82,7 +82,8 @@ CHEETAH_ACTIONS = [
     [-1.0, 1.0, -1.0, 0.047491803765296936, -0.5398676991462708, 1.0],
     [-1.0, 0.957607626914978, -0.3338339924812317, 1.0, -0.35251110792160034, 1.0],
 ]
-UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+BAD = {"qpos": mujoco.mjtWarning.mjWARN_BADQPOS, "qvel": mujoco.mjtWarning.mjWARN_BADQVEL}
+UNSTABLE = (*BAD.values(), mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 def _c_mujoco(task, model):
@@ -104,14 +105,7 @@ def test_the_failure_test_is_mujocos_own():
             mujoco.mj_resetData(mj_model, data)
             getattr(data, field)[1] = value
             mujoco.mj_step(mj_model, data)
-            c_failed = (
-                int(
-                    data.warning[
-                        mujoco.mjtWarning.mjWARN_BADQPOS if field == "qpos" else mujoco.mjtWarning.mjWARN_BADQVEL
-                    ].number
-                )
-                > 0
-            )
+            c_failed = int(data.warning[BAD[field]].number) > 0
             state = task.reset(task.base_model, jax.random.PRNGKey(0)).physics
             state = state.replace(**{field: getattr(state, field).at[1].set(value)})
             assert bool(simulator_failed(state)) == c_failed, (field, value)
@@ -131,8 +125,7 @@ def test_the_recorded_halfcheetah_instability_ends_the_episode_where_c_mujoco_wa
     step = jax.jit(task.step)
     for k, action in enumerate(CHEETAH_ACTIONS):
         data.ctrl[:] = action
-        for _ in range(task.spec.frame_skip):
-            mujoco.mj_step(mj_model, data)
+        mujoco.mj_step(mj_model, data, nstep=task.spec.frame_skip)
         stepped = step(model, state, jnp.asarray(action, jnp.float32))
         if k < 3:  # both simulators stable, and alike, up to velocities of ~400
             assert _warnings(data) == 0 and float(stepped.metrics["simulator_failed"]) == 0.0, k
@@ -161,8 +154,7 @@ def test_c_mujoco_steps_the_recorded_state_finitely(hopper_case):
     task, model = hopper_case[:2]
     mj_model, data = _c_mujoco(task, model)
     data.qpos[:], data.qvel[:], data.ctrl[:] = QPOS, QVEL, ACTION
-    for _ in range(task.spec.frame_skip):
-        mujoco.mj_step(mj_model, data)
+    mujoco.mj_step(mj_model, data, nstep=task.spec.frame_skip)
     assert np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel))
 
 
