@@ -12,7 +12,7 @@ import os
 import mujoco
 import numpy as np
 
-from wr2l_jax.envs.mjx_tasks import ASSETS, PROFILES
+from wr2l_jax.envs.mjx_tasks import ASSETS, set_profile
 
 
 def compiled_model(task, values: dict[str, float]) -> mujoco.MjModel:
@@ -48,12 +48,7 @@ def compiled_model(task, values: dict[str, float]) -> mujoco.MjModel:
             joint.damping = [values[f"{joint.name}.damping"], *joint.damping[1:]]
         if f"{joint.name}.armature" in values:
             joint.armature = values[f"{joint.name}.armature"]
-    model = spec.compile()
-    profile = PROFILES[task.profile]
-    if profile.iterations is not None:
-        model.opt.iterations = profile.iterations
-        model.opt.ls_iterations = profile.ls_iterations
-    return model
+    return set_profile(spec.compile(), task.profile)
 
 
 def rollout(model: mujoco.MjModel, qpos, qvel, actions, frame_skip: int) -> np.ndarray:
