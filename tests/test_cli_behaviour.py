@@ -56,6 +56,24 @@ def _smoke_config_json(**changes) -> dict:
     return {**preset("cartpole", "smoke").to_json(), **changes}
 
 
+def test_init_and_the_ball_check_name_each_step_as_they_reach_it(smoke_run):
+    """A long init says whether it is compiling or simulating: each step's line, in order, before the next."""
+    _, _, err = smoke_run
+    steps = [
+        "initialising: compiling the bucket's collection (at ",
+        "initialising: collecting the bucket (at ",
+        "initialising: compiling H0's estimate and the worlds' reset (at ",
+        "initialising: estimating H0 and the ball (at ",
+        "initialised in ",
+        "measuring the ball: collecting the held-out bucket (at ",
+        "measuring the ball: compiling the check (at ",
+        "measuring the ball: measuring W (at ",
+    ]
+    at = [err.find(step) for step in steps]
+    assert -1 not in at, [step for step, i in zip(steps, at, strict=True) if i < 0]
+    assert at == sorted(at), err
+
+
 # 1. --resume with another --env or --algo than the run's
 
 

@@ -3,7 +3,8 @@
 XLA compiles and runs programs in C++. While the main thread is inside such a call, Python's SIGINT handler waits
 until the call returns (minutes for an MJX training chunk on a CPU), and nothing gets printed meanwhile.
 
-* :func:`phase` prints its name, then a heartbeat (name and elapsed seconds) every few seconds until it ends.
+* :func:`phase` prints its name, then a heartbeat (name, the step it is at, elapsed seconds) every few seconds until
+  it ends.
 * :func:`interruptible` runs the blocking call in a worker thread while the main thread waits in short timeouts,
   so Ctrl-C raises ``KeyboardInterrupt`` at once. The worker itself cannot be stopped: :func:`busy` tells the
   caller that only ``os._exit`` ends the process promptly then.
@@ -37,24 +38,45 @@ def say(message: str, enabled: bool = True) -> None:
         sys.stderr.flush()
 
 
+class Phase:
+    """A running :func:`phase`; :meth:`doing` names the step inside it that its heartbeat reports."""
+
+    def __init__(self, short: str, enabled: bool):
+        self.short, self.enabled, self.step = short, enabled, None
+        self.start = time.perf_counter()
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def doing(self, step: str) -> None:
+        """Say ``short: step (at N s)`` now; the heartbeats that follow name ``step``."""
+        self.step = step
+        say(f"{self.short}: {step} (at {self.elapsed():.0f} s)", self.enabled)
+
+    def heartbeat(self) -> str:
+        """``short (step) … N s``."""
+        at = f" ({self.step})" if self.step else ""
+        return f"{self.short}{at} … {self.elapsed():.0f} s"
+
+
 @contextlib.contextmanager
-def phase(name: str, enabled: bool = True, every: float = HEARTBEAT_S, short: str | None = None) -> Iterator[None]:
-    """Say ``name`` now and ``name … N s`` (``short`` for a long name) every ``every`` seconds until the block
-    ends."""
+def phase(name: str, enabled: bool = True, every: float = HEARTBEAT_S, short: str | None = None) -> Iterator[Phase]:
+    """Say ``name`` now and ``name … N s`` (``short`` for a long name, with the step :meth:`Phase.doing` named
+    last) every ``every`` seconds until the block ends."""
     say(name, enabled)
-    short = short or name
+    current = Phase(short or name, enabled)
     if not enabled:
-        yield
+        yield current
         return
-    done, start = threading.Event(), time.perf_counter()
+    done = threading.Event()
 
     def beat() -> None:
         while not done.wait(every):
-            say(f"{short} … {time.perf_counter() - start:.0f} s")
+            say(current.heartbeat())
 
     threading.Thread(target=beat, name="wr2l-heartbeat", daemon=True).start()
     try:
-        yield
+        yield current
     finally:
         done.set()
 

@@ -39,7 +39,7 @@ from jax.sharding import Mesh
 
 from wr2l_jax import algorithm_table
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
-from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
+from wr2l_jax.progress import Phase, deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
 from wr2l_jax.train.ball_check import BallCheck, ball_check, held_out_key
 from wr2l_jax.train.budget import budget_summary, final_steps, outer_steps, simulated_steps
@@ -288,10 +288,25 @@ class _Collect:
         self._fn, self._compiled = vectorize(trainer.collect_bucket), None
         self._pairs = _bucket_pairs(trainer, runs)
 
-    def __call__(self, keys):
+    def __call__(self, keys, now: Phase | None = None, what: str = "the bucket"):
+        """The buckets of ``keys``; ``now``: the running phase, told the step (compiling, collecting ``what``)."""
         if self._compiled is None:
+            _doing(now, "compiling the bucket's collection")
             self._compiled = _compiled_once(self._fn, self._pairs, keys)
+        _doing(now, f"collecting {what}")
         return interruptible(_ready, self._compiled, keys)
+
+
+def _doing(now: Phase | None, step: str) -> None:
+    if now is not None:
+        now.doing(step)
+
+
+# init_from_bucket's two steps as the heartbeat names them, by whether the algorithm estimates H0 and a ball.
+_INIT_STEPS = {
+    True: ("compiling H0's estimate and the worlds' reset", "estimating H0 and the ball"),
+    False: ("compiling the worlds' reset", "resetting the worlds"),
+}
 
 
 def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, collect: _Collect, progress: bool):
@@ -302,9 +317,12 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, coll
     ball = f" and estimating H0 ({config.wr2l.hessian})" if trainer.algorithm.uses_ball else ""
     bucket = f"collecting the bucket{ball}, " if trainer.algorithm.uses_bucket else ""
     what = f"{config.algo} {config.env}: {n} run(s); {bucket}resetting {config.ppo.static.num_envs} worlds"
-    with phase(what, progress, short=f"{config.algo} {config.env}: initialising"):
-        buckets = collect(vectorize(trainer.bucket_key)(keys))
+    compiling, running = _INIT_STEPS[trainer.algorithm.uses_ball]
+    with phase(what, progress, short=f"{config.algo} {config.env}: initialising") as now:
+        buckets = collect(vectorize(trainer.bucket_key)(keys), now if trainer.algorithm.uses_bucket else None)
+        now.doing(compiling)
         init = _compiled_once(vectorize(trainer.init_from_bucket), _bucket_pairs(trainer, n), keys, buckets, epsilons)
+        now.doing(running)
         return interruptible(_ready, init, keys, buckets, epsilons)
 
 
@@ -453,10 +471,12 @@ def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize,
         return [None] * n
     keys = _stack([held_out_key(trainer, c.seed) for c in configs])
     what = "measuring W at the worst case on a held-out bucket, and how far the measured ball reaches"
-    with phase(what, progress, short="measuring the ball"):
-        held_out = collect(keys)
+    with phase(what, progress, short="measuring the ball") as now:
+        held_out = collect(keys, now, "the held-out bucket")
         pairs = _bucket_pairs(trainer, n)
+        now.doing("compiling the check")
         check = _compiled_once(vectorize(functools.partial(ball_check, trainer)), pairs, state, held_out)
+        now.doing("measuring W")
         checks = interruptible(_ready, check, state, held_out)
     return _unstack(jax.device_get(checks), n)
 
