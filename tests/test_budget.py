@@ -149,3 +149,53 @@ def test_wr2l_train_set_to_the_total_budget_has_its_iterations_charged(tmp_path)
     argv = ["train", "--env", "cartpole", "--out", str(tmp_path / "run"), "--set", "budget=total"]
     config, _ = _config(build_parser().parse_args([*argv, "--set", "ppo_iterations=10"]), "cpu")
     assert (config.budget, config.ppo_iterations) == ("total", 10 - math.ceil(PHASE_ONE / PPO_ITERATION))
+
+
+@pytest.mark.parametrize("algo", ["trpo", "rarl", "ddpg", "pr-mdp", "epopt"])
+def test_a_figures_budget_change_gives_every_learner_ppos_env_steps_and_ppos_settings(monkeypatch, tmp_path, algo):
+    """A figure's ``--set ppo_iterations=20`` is PPO's budget: a learner of its own (DDPG's 100-step iterations,
+    RARL's two agents) gets as many iterations as spend the same env steps, to within one of its iterations, and
+    one on PPO's shapes takes ``--set ppo.*`` as PPO does. Before, the 20 replaced the learner's own count: DDPG
+    got 2,000 env steps per outer iteration against PPO's 5,120, RARL 10,240, and RARL and TRPO kept 2 epochs."""
+    from wr2l_jax.evaluation import figures
+
+    trained = []
+    monkeypatch.setattr(figures, "train_runs", lambda configs, paths, resume: trained.extend(configs))
+    overrides = (("outer_iterations", "20"), ("ppo.static.update_epochs", "10"), ("ppo_iterations", "20"))
+    s = figures.Setup(
+        "smoke", (0,), str(tmp_path / "runs"), str(tmp_path), figures.EVAL_SIZES["smoke"], overrides=overrides
+    )
+    for name in ("ppo", algo):
+        figures.ensure_runs(s, "hopper", name, (0,))
+    ppo, learner = trained
+    assert ppo.env_steps_per_outer == 20 * 8 * 32
+    per_iteration = learner.env_steps_per_outer // learner.ppo_iterations
+    assert abs(learner.env_steps_per_outer - ppo.env_steps_per_outer) <= per_iteration / 2, learner
+    assert learner.outer_iterations == 20
+    if learner.learner is not None:
+        assert learner.learner.static.num_iterations == 20 * learner.ppo_iterations
+    if algo in ("trpo", "rarl"):
+        assert learner.learner.static.update_epochs == 10
+
+
+def test_ppo_iterations_given_to_a_learner_directly_is_its_own_count():
+    """Outside a comparison's changes, ``ppo_iterations`` names the learner's iterations, as the field says."""
+    assert preset("hopper", "smoke", algo="ddpg", ppo_iterations=7).ppo_iterations == 7
+    compared = preset("hopper", "smoke", algo="ddpg", changes={"ppo_iterations": 20})
+    assert compared.ppo_iterations == round(20 * 8 * 32 / compared.learner.steps_per_iteration)
+
+
+def test_a_figure_refuses_a_run_directory_made_with_another_config(monkeypatch, tmp_path):
+    """A run's name carries its ``--set`` list, not the config the code made of it: a figure that finds a run of
+    another config under that name (a budget rule changed since) says which fields differ and trains nothing."""
+    from wr2l_jax.evaluation import figures
+
+    monkeypatch.setattr(figures, "train_runs", lambda *args, **kwargs: pytest.fail("nothing may be trained"))
+    s = figures.Setup("smoke", (0,), str(tmp_path / "runs"), str(tmp_path), figures.EVAL_SIZES["smoke"])
+    config = figures._with_overrides(s, "cartpole", "ddpg")[0]
+    path = figures.run_path(s, config)
+    os.makedirs(path)
+    with open(os.path.join(path, "config.json"), "w") as f:
+        f.write(dataclasses.replace(config, ppo_iterations=config.ppo_iterations + 1).dumps())
+    with pytest.raises(ValueError, match=rf"ppo_iterations {config.ppo_iterations + 1} there, "):
+        figures.ensure_runs(s, "cartpole", "ddpg", (0,))

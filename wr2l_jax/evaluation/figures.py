@@ -35,7 +35,7 @@ from wr2l_jax.evaluation.stats import format_summary, sample_std, seed_summary
 from wr2l_jax.evaluation.steps import BUDGET_NOTE, budget_cell, steps_cell
 from wr2l_jax.train.budget import apply_budget
 from wr2l_jax.train.config import TrainConfig, preset
-from wr2l_jax.train.run import train_runs
+from wr2l_jax.train.run import load_config, train_runs
 from wr2l_jax.train.run_dir import latest_checkpoint
 
 DEFAULT_BASELINES = ("ppo", "dr", "epopt")
@@ -117,6 +117,8 @@ def ensure_runs(
         for seed in seeds
     }
     paths = {k: run_path(s, c, changes) for k, c in configs.items()}
+    for k, path in paths.items():
+        _check_stored_config(path, configs[k])
     if s.as_they_stand:
         # A checkpoint at outer iteration 0 is init's: nothing of that run is trained yet.
         return {
@@ -142,6 +144,23 @@ def ensure_runs(
         )
         train_runs([configs[k] for k in group], [paths[k] for k in group], resume=resume)
     return {eps: [paths[(eps, seed)] for seed in seeds] for eps in epsilons}
+
+
+def _check_stored_config(path: str, config: TrainConfig) -> None:
+    """Refuse a run directory (to reuse, resume or evaluate) made with another config than this command's: a run's
+    name carries its ``--set`` list, not how the code turned it into a config, so a figure could otherwise mix runs
+    of two budgets under one label."""
+    if not os.path.exists(os.path.join(path, "config.json")):
+        return
+    stored = load_config(path)
+    if stored == config:
+        return
+    values = [(p, config_paths.get(stored, p), config_paths.get(config, p)) for p in config_paths.paths(config)]
+    shown = ", ".join(f"{p} {there!r} there, {here!r} here" for p, there, here in values if there != here)
+    raise ValueError(
+        f"{path} holds a run made with another config than this command makes ({shown or 'its learner type'}); "
+        f"allowed: move that directory aside to train it again, or run the command and code it was made with"
+    )
 
 
 def _trained_step(path: str) -> int | None:
@@ -170,10 +189,10 @@ def progress_note(groups: dict[str, Sequence[str] | None]) -> str:
 
 def _with_overrides(s: Setup, env: str, algo: str, **overrides):
     """``(config, changes)``: the preset's config of ``algo`` with ``overrides`` and the ``--set`` changes that
-    apply to it, and those changes."""
-    base = preset(env, s.preset, algo=algo, **overrides)
-    changes = applied_overrides(s, base)
-    return base.override(dict(changes)), changes
+    apply to it (a budget change in PPO's units: :func:`~wr2l_jax.train.config.preset`'s ``changes``), and those
+    changes."""
+    changes = applied_overrides(s, preset(env, s.preset, algo=algo, **overrides))
+    return preset(env, s.preset, changes=dict(changes), algo=algo, **overrides), changes
 
 
 def baseline_groups(s: Setup, env: str, params: str) -> dict[str, list[str]]:

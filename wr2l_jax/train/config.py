@@ -344,8 +344,14 @@ def _with_learner(base: TrainConfig, algo: str) -> dict[str, Any]:
 _FALLBACK_EPSILON = 0.01
 
 
-def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
-    """The ``paper`` (GPU-sized) or ``smoke`` (CPU, minutes) configuration of ``env``, with field overrides.
+def preset(env: str, name: str = "paper", changes: Mapping[str, Any] | None = None, **overrides) -> TrainConfig:
+    """The ``paper`` (GPU-sized) or ``smoke`` (CPU, minutes) configuration of ``env``, with field overrides, then
+    ``changes`` by dotted path (:meth:`TrainConfig.override`).
+
+    ``changes`` are a comparison's (a figure's ``--set``, the same for every algorithm): a baseline with a learner
+    of its own gets its iterations from PPO's budget under them, so ``{"ppo_iterations": 20}`` gives DDPG as many
+    env steps per outer iteration as 20 PPO iterations take; its ``learner.*`` changes then apply to its learner.
+    Given in ``overrides`` instead, ``ppo_iterations`` is the learner's own iteration count.
 
     ``paper`` is the paper's experiment (its parameter set, reference φ0 and ε) sized for an accelerator: it takes
     PPO's ``gpu`` scale whole (many parallel worlds, its hyper-parameters and budget; :mod:`wr2l_jax.ppo.presets`).
@@ -399,9 +405,15 @@ def preset(env: str, name: str = "paper", **overrides) -> TrainConfig:
             ),
         )
     algo = overrides.get("algo", base.algo)
-    if "learner" not in overrides and algorithm_table.load(algo).learner_config is not None:
+    changes = dict(changes or {})
+    own_learner = "learner" not in overrides and algorithm_table.load(algo).learner_config is not None
+    if own_learner:
         staged = dataclasses.replace(
             base, **{k: v for k, v in overrides.items() if k not in ("algo", "ppo_iterations")}
         )
+        # The learner's budget is PPO's under the comparison's changes; ppo_iterations among them is in PPO's units.
+        staged = staged.override({k: v for k, v in changes.items() if not k.startswith("learner.")})
         overrides = {**_with_learner(staged, algo), **overrides}
-    return dataclasses.replace(base, **overrides)
+        changes.pop("ppo_iterations", None)
+    config = dataclasses.replace(base, **overrides)
+    return config.override(changes) if changes else config
