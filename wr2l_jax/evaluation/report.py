@@ -94,7 +94,8 @@ def _curve(ax, systems: TestSystems, series: Sequence[Series]) -> None:
         ax.fill_between(x, s.mean - s.spread, s.mean + s.spread, color=line.get_color(), alpha=0.2)
     ax.axvline(systems.reference[0], color="grey", lw=0.8, ls="--", label="φ0")
     ax.set(xlabel=sweep.name, ylabel="mean return")
-    ax.legend(fontsize=8)
+    # Beside the axes: a figure's curves span its whole width, and eight of them leave no corner free.
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
 
 
 def _heatmaps(fig, axes, systems: TestSystems, series: Sequence[Series]) -> None:
@@ -128,7 +129,7 @@ def plot_systems(path: str, systems: TestSystems, series: Sequence[Series], titl
         )
         _heatmaps(fig, axes[0], systems, series)
     else:
-        fig, ax = plt.subplots(figsize=(7, 4.2), constrained_layout=True)
+        fig, ax = plt.subplots(figsize=(9 if swept == 1 else 7, 4.2), constrained_layout=True)
         if swept == 1:
             _curve(ax, systems, series)
         else:
