@@ -288,18 +288,15 @@ class _Collect:
         self._fn, self._compiled = vectorize(trainer.collect_bucket), None
         self._pairs = _bucket_pairs(trainer, runs)
 
-    def __call__(self, keys, now: Phase | None = None, what: str = "the bucket"):
-        """The buckets of ``keys``; ``now``: the running phase, told the step (compiling, collecting ``what``)."""
+    def __call__(self, keys, now: Phase, what: str = "the bucket"):
+        """The buckets of ``keys``; the running phase ``now`` is told each step (compiling, collecting ``what``),
+        unless the buckets hold no pairs (an algorithm that measures no W)."""
+        doing = now.doing if self._pairs else (lambda step: None)
         if self._compiled is None:
-            _doing(now, "compiling the bucket's collection")
+            doing("compiling the bucket's collection")
             self._compiled = _compiled_once(self._fn, self._pairs, keys)
-        _doing(now, f"collecting {what}")
+        doing(f"collecting {what}")
         return interruptible(_ready, self._compiled, keys)
-
-
-def _doing(now: Phase | None, step: str) -> None:
-    if now is not None:
-        now.doing(step)
 
 
 # init_from_bucket's two steps as the heartbeat names them, by whether the algorithm estimates H0 and a ball.
@@ -319,7 +316,7 @@ def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, coll
     what = f"{config.algo} {config.env}: {n} run(s); {bucket}resetting {config.ppo.static.num_envs} worlds"
     compiling, running = _INIT_STEPS[trainer.algorithm.uses_ball]
     with phase(what, progress, short=f"{config.algo} {config.env}: initialising") as now:
-        buckets = collect(vectorize(trainer.bucket_key)(keys), now if trainer.algorithm.uses_bucket else None)
+        buckets = collect(vectorize(trainer.bucket_key)(keys), now)
         now.doing(compiling)
         init = _compiled_once(vectorize(trainer.init_from_bucket), _bucket_pairs(trainer, n), keys, buckets, epsilons)
         now.doing(running)
