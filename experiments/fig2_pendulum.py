@@ -24,7 +24,6 @@ from wr2l_jax.evaluation.figures import (
     evaluate_and_plot,
     overrides_note,
     progress_note,
-    table_rows,
     wr2l_groups,
     write_markdown,
 )
@@ -64,7 +63,7 @@ def main() -> None:
     notes += overrides_note(s)
     if s.as_they_stand:
         notes += progress_note(groups)
-    sections = [(f"{env} pole length sweep", table_rows(results))]
+    sections = [(f"{env} pole length sweep", results)]
     write_markdown(os.path.join(s.out, f"fig2_{env}.md"), "Fig. 2: pole length", notes, sections, wr2l)
 
 

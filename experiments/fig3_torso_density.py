@@ -20,7 +20,6 @@ from wr2l_jax.evaluation.figures import (
     evaluate_and_plot,
     overrides_note,
     progress_note,
-    table_rows,
     wr2l_groups,
     write_markdown,
 )
@@ -46,7 +45,7 @@ def main() -> None:
         results = evaluate_and_plot(
             groups, lambda task, phi0: sweep_systems(task, [sweep], phi0), s, png, f"{env}: torso density"
         )
-        sections.append((f"{env} (plot `{png}`)", table_rows(results)))
+        sections.append((f"{env} (plot `{png}`)", results))
     notes = (
         f"Preset `{s.preset}`; torso density {sweep.low:g}–{sweep.high:g} kg/m³ ({sweep.num} systems), "
         f"{episodes_note(s.size)}, deterministic policies. "

@@ -23,7 +23,6 @@ from wr2l_jax.evaluation.figures import (
     evaluate_and_plot,
     overrides_note,
     progress_note,
-    table_rows,
     wr2l_groups,
     write_markdown,
 )
@@ -75,7 +74,7 @@ def main() -> None:
         every |= {f"{env}: {label}": paths for label, paths in groups.items()}
         name = f"fig4_{env}_density_friction.png"
         results = evaluate_and_plot(groups, _systems(s.size.points), s, name, f"{env}: torso density × ground friction")
-        sections.append((f"{env} (plot `{name}`)", table_rows(results)))
+        sections.append((f"{env} (plot `{name}`)", results))
     notes = (
         f"Preset `{s.preset}`; each axis {RANGE[0]}–{RANGE[1]}× φ0 ({s.size.points}² systems), "
         f"{episodes_note(s.size)}, deterministic policies. "

@@ -24,7 +24,6 @@ from wr2l_jax.evaluation.figures import (
     evaluate_and_plot,
     overrides_note,
     progress_note,
-    table_rows,
     write_markdown,
 )
 from wr2l_jax.evaluation.systems import random_systems
@@ -67,7 +66,7 @@ def main() -> None:
         results = evaluate_and_plot(
             groups, build, s, name, f"{env}: {num} random systems over the high set (±{args.scale:g} relative)"
         )
-        sections.append((f"{env} (plot `{name}`)", table_rows(results)))
+        sections.append((f"{env} (plot `{name}`)", results))
     notes = (
         f"Preset `{s.preset}`; {num} random systems, every `high` parameter φ0·(1 + {args.scale:g}·U[-1, 1]) "
         f"clipped to its bounds (seed {args.systems_seed}), {episodes_note(s.size)}, deterministic policies. "

@@ -16,10 +16,12 @@ from wr2l_jax.evaluation.stats import (
     SeedSummary,
     bootstrap_interval,
     format_summary,
+    holm,
     sample_std,
     seed_summary,
     t_quantile,
     welch,
+    welch_difference_interval,
 )
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -95,6 +97,27 @@ def test_the_percentile_bootstrap_matches_scipys_and_a_seed_fixes_it():
     assert bootstrap_interval(values, seed=2, resamples=20_000) != ours
 
 
+@pytest.mark.parametrize("sizes, level", [((3, 3), 0.95), ((5, 3), 0.9), ((10, 4), 0.99)])
+def test_the_difference_interval_is_scipys_welch_interval(sizes, level):
+    rng = np.random.default_rng(7 * sum(sizes))
+    a, b = rng.normal(600.0, 80.0, size=sizes[0]), rng.normal(550.0, 40.0, size=sizes[1])
+    theirs = scipy.stats.ttest_ind(a, b, equal_var=False).confidence_interval(level)
+    assert tuple(welch_difference_interval(a, b, level)) == pytest.approx((theirs.low, theirs.high), rel=1e-12)
+    assert tuple(welch_difference_interval([2.0, 2.0], [1.0, 1.0, 1.0])) == (1.0, 1.0)
+    with pytest.raises(ValueError, match="at least 2"):
+        welch_difference_interval([1.0], [1.0, 2.0])
+
+
+def test_holm_by_hand():
+    # Sorted 0.01, 0.03, 0.04 (m = 3): 3 · 0.01 = 0.03, 2 · 0.03 = 0.06, 1 · 0.04 = 0.04 -> raised to 0.06 (the
+    # step-down keeps the adjusted values in the order of the raw ones); NaN is no comparison, so m stays 3.
+    np.testing.assert_allclose(holm([0.04, 0.01, math.nan, 0.03]), [0.06, 0.03, math.nan, 0.06])
+    np.testing.assert_allclose(holm([0.5, 0.9]), [1.0, 1.0])  # capped at 1
+    assert holm([0.2]).tolist() == [0.2]
+    with pytest.raises(ValueError, match=r"allowed: values in \[0, 1\]"):
+        holm([0.1, 1.5])
+
+
 def test_format_summary():
     assert format_summary(SeedSummary(105.0, 7.0711, 2, 41.469, 168.531)) == "105.0 ± 7.1 [41.5, 168.5]"
 
@@ -125,3 +148,25 @@ def test_the_figure_tables_report_the_sample_std_and_the_t_interval():
     assert one == ["one", "1", "100.0 ± n/a", "20.0 ± n/a", "10.0 ± n/a", "10.0 ± n/a", "n/a", "n/a"]
     band = common.seed_series("algo", groups["algo"]).spread
     np.testing.assert_allclose(band, [math.sqrt(50.0), math.sqrt(450.0)])
+
+
+def test_the_figure_comparison_tests_every_row_against_the_first_on_the_per_seed_means():
+    """Three groups of per-seed means over two systems; the comparison's p is scipy's Welch test against the first
+    group, its interval scipy's, and its Holm p the hand adjustment of the two p-values."""
+    from wr2l_jax.evaluation.figures import comparison_rows
+
+    seeds = {"wr2l": [[600.0, 620.0], [700.0, 760.0], [650.0, 690.0]], "ppo": [[500.0, 540.0], [560.0, 520.0]]}
+    seeds["one"] = [[300.0, 310.0]]
+    groups = {k: [_evaluation(0.0, v) for v in runs] for k, runs in seeds.items()}
+    ref, ppo, one = comparison_rows(groups)
+    assert ref == ["wr2l (reference)", "610.0 / 730.0 / 670.0", "—", "—", "—"]
+    means = {k: [np.mean(v) for v in runs] for k, runs in seeds.items()}
+    theirs = scipy.stats.ttest_ind(means["ppo"], means["wr2l"], equal_var=False)
+    low, high = theirs.confidence_interval(0.95)
+    assert ppo[:2] == ["ppo", "520.0 / 540.0"]
+    assert ppo[2] == f"{-140.0:+.1f} [{low:+.1f}, {high:+.1f}]"
+    # One comparison with a p-value (the one-seed group has none): Holm leaves it as it is.
+    assert ppo[3] == ppo[4] == f"{theirs.pvalue:.3g}"
+    assert one == ["one", "305.0", "n/a", "n/a", "n/a"]
+    groups["ppo2"] = groups["ppo"][::-1]  # a second comparison with the same p: each doubles
+    assert comparison_rows(groups)[1][4] == f"{min(1.0, 2 * theirs.pvalue):.3g}"

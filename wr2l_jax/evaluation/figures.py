@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -31,7 +32,7 @@ from wr2l_jax.evaluation.adversary_trace import append_trace_section
 from wr2l_jax.evaluation.core import EvalResult, summarize
 from wr2l_jax.evaluation.report import Series, plot_systems
 from wr2l_jax.evaluation.runs import RunEvaluation, algo_detail, algo_label, config_meta, evaluate_runs, load_run
-from wr2l_jax.evaluation.stats import format_summary, sample_std, seed_summary
+from wr2l_jax.evaluation.stats import format_summary, holm, sample_std, seed_summary, welch, welch_difference_interval
 from wr2l_jax.evaluation.steps import BUDGET_NOTE, budget_cell, steps_cell
 from wr2l_jax.train.budget import apply_budget
 from wr2l_jax.train.config import TrainConfig, preset
@@ -310,6 +311,13 @@ CELL_NOTE = (
 )
 
 
+COMPARISON_NOTE = (
+    "Against the first row (the reference): Welch's unequal-variance t-test on each seed's mean over the systems, "
+    "two-sided, and Holm's adjustment of those p-values for the table's number of comparisons (reject at α where "
+    "the Holm p is ≤ α)."
+)
+
+
 def table_rows(groups: dict[str, list[RunEvaluation]]) -> list[list[str]]:
     """One markdown row per group: its label, its number of seeds, then nominal, mean, worst, CVaR10 each as
     ``mean ± std [low, high]`` over seeds (:func:`wr2l_jax.evaluation.stats.seed_summary`), then the runs' budget
@@ -320,6 +328,31 @@ def table_rows(groups: dict[str, list[RunEvaluation]]) -> list[list[str]]:
         cells = [format_summary(seed_summary([s[k] for s in summaries])) for k in TABLE_STATISTICS]
         runs = [e.meta["run"] for e in evaluations if "run" in e.meta]
         rows.append([label, str(len(evaluations)), *cells, budget_cell(runs), steps_cell(runs)])
+    return rows
+
+
+COMPARED = "mean"  # the statistic the comparison table tests: each seed's mean over the test systems
+
+
+def comparison_rows(groups: dict[str, list[RunEvaluation]]) -> list[list[str]]:
+    """Every group against the first (the reference), on each seed's mean over the systems: its label, its per-seed
+    values (in seed order), the difference of means with its 95 % Welch interval, Welch's two-sided p and Holm's
+    adjusted p over the table's comparisons (:mod:`wr2l_jax.evaluation.stats`); ``n/a`` where a group has one seed.
+    The reference's row lists its values alone."""
+    per_seed = {label: [summarize(e.result)[COMPARED] for e in evaluations] for label, evaluations in groups.items()}
+    (reference, ref_values), *others = per_seed.items()
+    tests = {label: welch(v, ref_values) if min(len(v), len(ref_values)) > 1 else None for label, v in others}
+    adjusted = dict(zip(tests, holm([math.nan if t is None else t.p for t in tests.values()]), strict=True))
+    show = lambda values: " / ".join(f"{v:.1f}" for v in values)  # noqa: E731
+    rows = [[f"{reference} (reference)", show(ref_values), "—", "—", "—"]]
+    for label, values in others:
+        if tests[label] is None:
+            rows.append([label, show(values), "n/a", "n/a", "n/a"])
+            continue
+        low, high = welch_difference_interval(values, ref_values)
+        diff = float(np.mean(values) - np.mean(ref_values))
+        cells = [f"{diff:+.1f} [{low:+.1f}, {high:+.1f}]", f"{tests[label].p:.3g}", f"{adjusted[label]:.3g}"]
+        rows.append([label, show(values), *cells])
     return rows
 
 
@@ -346,19 +379,28 @@ def write_markdown(
     path: str,
     title: str,
     notes: str,
-    sections: Sequence[tuple[str, list[list[str]]]],
+    sections: Sequence[tuple[str, dict[str, list[RunEvaluation]]]],
     traced: dict[str, Sequence[str] | None] | None = None,
 ) -> None:
-    """The figure's table file: ``notes``, then one table per section; then, for the WR²L groups ``traced``
-    (``{label: [run per seed]}``), where each run's adversary went (:mod:`wr2l_jax.evaluation.adversary_trace`)."""
+    """The figure's table file: ``notes``, then per section (a heading and its groups' evaluations) the table of
+    :func:`table_rows` and, for two groups or more, the comparison with the first (:func:`comparison_rows`); then,
+    for the WR²L groups ``traced`` (``{label: [run per seed]}``), where each run's adversary went
+    (:mod:`wr2l_jax.evaluation.adversary_trace`)."""
     header = (
         "| algorithm | seeds | return at φ0 | mean | worst | CVaR10 | budget | simulated env steps / seed |\n"
         "|---|---|---|---|---|---|---|---|\n"
     )
+    versus = (
+        "| algorithm | mean over the systems, per seed | difference from the reference [95 % Welch interval] "
+        "| Welch p | Holm p |\n|---|---|---|---|---|\n"
+    )
     with open(path, "w") as f:
         f.write(f"# {title}\n\n{notes}\n\n{CELL_NOTE}\n")
-        for heading, rows in sections:
+        for heading, groups in sections:
             f.write(f"\n## {heading}\n\n{header}")
-            f.writelines("| " + " | ".join(r) + " |\n" for r in rows)
+            f.writelines("| " + " | ".join(r) + " |\n" for r in table_rows(groups))
+            if len(groups) > 1:
+                f.write(f"\n{COMPARISON_NOTE}\n\n{versus}")
+                f.writelines("| " + " | ".join(r) + " |\n" for r in comparison_rows(groups))
     append_trace_section(path, traced or {})
     print(f"wrote {path}")

@@ -1,5 +1,6 @@
 """Statistics over seeds for tables and plots: the sample mean and std, the Student-t interval of the mean, a
-percentile-bootstrap interval, and Welch's t-test between two groups.
+percentile-bootstrap interval, Welch's t-test between two groups with the interval of their difference, and Holm's
+adjustment of a table's p-values for its number of comparisons.
 
 A seed is one independent training run; its value is one number (a run's return at φ0, its mean over the test
 systems, its worst system, its CVaR10). Over ``n`` seeds a table reports the mean, the sample standard deviation
@@ -119,6 +120,40 @@ def welch(a, b) -> WelchTest:
     from scipy import stats
 
     return WelchTest(t, dof, float(2.0 * stats.t.sf(abs(t), dof)))
+
+
+def welch_difference_interval(a, b, level: float = LEVEL) -> Interval:
+    """The ``level`` interval of ``mean(a) − mean(b)`` (at least 2 values each) with Welch's standard error and
+    degrees of freedom, as ``scipy.stats.ttest_ind(a, b, equal_var=False).confidence_interval(level)``; both groups
+    without spread: the difference itself at both ends."""
+    test = welch(a, b)  # validates a and b
+    a, b = _values(a), _values(b)
+    diff = float(a.mean() - b.mean())
+    se = math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
+    if se == 0.0:
+        t_quantile(level, 1)  # validates level
+        return Interval(diff, diff)
+    half = t_quantile(level, test.dof) * se
+    return Interval(diff - half, diff + half)
+
+
+def holm(pvalues) -> np.ndarray:
+    """Holm's step-down adjustment of ``m`` p-values ``[m]`` (one family, e.g. a table's rows against one
+    reference): the ``k``-th smallest becomes ``max_{j ≤ k} min(1, (m − j + 1) · p_(j))``, in the input's order.
+    Rejecting where the adjusted value is ≤ α keeps the chance of any false rejection ≤ α whatever the tests'
+    dependence. NaN stays NaN and is not counted in ``m``."""
+    p = np.asarray(pvalues, dtype=np.float64)
+    if p.ndim != 1:
+        raise ValueError(f"pvalues: shape {p.shape}; allowed: one axis")
+    if np.any((p < 0) | (p > 1)):
+        raise ValueError(f"pvalues = {p.tolist()}; allowed: values in [0, 1] (or NaN)")
+    adjusted = np.full_like(p, np.nan)
+    finite = np.flatnonzero(~np.isnan(p))
+    order = finite[np.argsort(p[finite], kind="stable")]
+    m = order.size
+    scaled = np.minimum(1.0, (m - np.arange(m)) * p[order])
+    adjusted[order] = np.maximum.accumulate(scaled)
+    return adjusted
 
 
 def format_summary(summary: SeedSummary, digits: int = 1) -> str:
