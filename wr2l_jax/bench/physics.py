@@ -33,6 +33,7 @@ class ThroughputCase:
     batch: int
     per_world_phi: bool
     steps: int = 20
+    unroll: int = 1  # steps per iteration of the rollout's scan (XLA's loop body holds that many copies)
 
 
 def _random_phis(param, key, n, spread=0.3):
@@ -100,7 +101,7 @@ def throughput_program(case: ThroughputCase, max_batch: int | None = None) -> tu
             )
             return step(models, states, actions), None
 
-        states, _ = jax.lax.scan(body, states, jax.random.split(key, case.steps))
+        states, _ = jax.lax.scan(body, states, jax.random.split(key, case.steps), unroll=case.unroll)
         return states
 
     return run, (models, states, jax.random.PRNGKey(2))
