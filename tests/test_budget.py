@@ -63,30 +63,38 @@ def test_a_budget_phase_one_would_exhaust_is_refused_with_what_is_allowed():
 
 
 def test_summary_and_metrics_count_every_simulated_step_as_a_hand_count_does(tmp_path):
-    config = charge_budget(preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10), "total")
+    # Phase I's passes stop once all their episodes have ended: with 5-step episodes no cart-pole episode ends
+    # before its cap (the pole cannot fall 12° in 0.1 s), so every pass runs its whole length and the count is
+    # the hand count of the full-length passes (the early stop itself: tests/test_passes.py).
+    config = preset("cartpole", "smoke", algo="wr2l", ppo_iterations=10)
+    config = charge_budget(dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, episode_steps=5)), "total")
+    evaluation, phase_one = 2 * 5, (1 + 2 * 1) * 5 * 2 * 5 - 2 * 5
+    kept = 10 - math.ceil(phase_one / PPO_ITERATION)
+    assert config.ppo_iterations == kept == 9
     out = str(tmp_path / "run")
     summary = train_run(config, out, progress=False)
-    learning = OUTER * 4 * PPO_ITERATION
+    learning = OUTER * kept * PPO_ITERATION
     expected = {
         "learning": learning,
-        "phase_one": OUTER * PHASE_ONE,
-        "evaluation": OUTER * EVALUATION,
+        "phase_one": OUTER * phase_one,
+        "evaluation": OUTER * evaluation,
         "bucket": BUCKET,
-        "total": learning + OUTER * (PHASE_ONE + EVALUATION) + BUCKET,
+        "total": learning + OUTER * (phase_one + evaluation) + BUCKET,
     }
     assert summary["simulated_steps"] == expected
     assert summary["env_steps"] == learning
     assert summary["budget"] == {
         "mode": "total",
-        "learning_per_outer": 4 * PPO_ITERATION,
-        "charged_per_outer": PHASE_ONE,
+        "learning_per_outer": kept * PPO_ITERATION,
+        "charged_per_outer": phase_one,
     }
     with open(os.path.join(out, "summary.json")) as f:
         assert json.load(f)["simulated_steps"] == expected
     with open(os.path.join(out, "metrics.jsonl")) as f:
         rows = [json.loads(line) for line in f]
-    per_outer = 4 * PPO_ITERATION + PHASE_ONE + EVALUATION
+    per_outer = kept * PPO_ITERATION + phase_one + evaluation
     assert [r["simulated_env_steps"] for r in rows] == [BUCKET + i * per_outer for i in range(1, OUTER + 1)]
+    assert [r["evaluation_env_steps"] for r in rows] == [evaluation] * OUTER
 
 
 def test_a_figure_run_set_to_the_total_budget_has_its_iterations_charged(monkeypatch, tmp_path):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from wr2l_jax.adversary import Pass, evaluation_width, phase_one
+from wr2l_jax.episodes import play_episodes
 from wr2l_jax.train.algorithms import wr2l_survey
 from wr2l_jax.train.config import preset
 from wr2l_jax.train.trainer import make_train
@@ -51,6 +52,37 @@ def test_a_pass_returns_what_the_vmapped_objective_and_the_paired_w_return(fresh
     assert len(set(np.round(np.asarray(truth_j), 3))) > 1  # the points are told apart
     assert float(truth_w) > 0.0
     np.testing.assert_allclose(w, truth_w, rtol=1e-5)
+
+
+def test_a_j_pass_stops_when_its_longest_episode_ends():
+    """The steps a J pass reports are its longest episode's, each episode's length taken from
+    :func:`~wr2l_jax.episodes.play_episodes` at the same point and key; under a cap of 200 steps the fresh
+    cart-pole policy's episodes all end before it, so the pass stops early (its returns are those of the capped
+    episodes: the test above)."""
+    trainer = _trainer("cartpole", episode_steps=200)
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    cfg = trainer.config.wr2l
+    adversary = cfg.adversary(state.epsilon)
+    width = evaluation_width(adversary.grad_samples, adversary.num_step_sizes)
+    d = state.x.shape[0]
+    points = jax.random.uniform(jax.random.PRNGKey(4), (width, d), minval=-0.3, maxval=0.3)
+    keys = jax.random.split(jax.random.PRNGKey(5), width)
+    modes = jnp.arange(width) % 3 == 0
+    at = jnp.zeros((d,))
+    result = jax.jit(lambda s: trainer.phase_one_simulator(s)(Pass(points, keys, modes, jnp.asarray(False), at)))(state)
+
+    def lengths(s):
+        def one(x, key, mode):
+            policy = trainer.learner.act_fn(s.learner, mode)
+            model = trainer.model_at(x)
+            return play_episodes(
+                trainer.task, model, policy, key, num_episodes=cfg.episodes, max_steps=cfg.episode_steps
+            ).lengths
+
+        return jax.vmap(one)(points, keys, modes)
+
+    longest = int(jnp.max(jax.jit(lengths)(state)))
+    assert int(result.steps) == longest < cfg.episode_steps
 
 
 def test_phase_one_through_the_simulator_is_phase_one_through_j_and_w():

@@ -122,9 +122,13 @@ def test_wr2l_takes_the_return_at_phi0_and_on_the_probe_set_from_phase_ones_firs
     w = jax.jit(jax.vmap(trainer.wasserstein(state.bucket)))(state.probes)
     assert np.all(np.asarray(w) <= float(state.epsilon) * (1 + 1e-5)), w
     assert state.probes.shape == (3, 1) and float(state.probes[1, 0]) * float(state.probes[2, 0]) < 0.0
-    # Phase I's env steps: one survey pass, then two passes per iteration, each of the evaluation width.
-    iterations = metrics["adversary_env_steps"] // trainer.adversary_steps_per_evaluation
-    assert iterations % 2 == 1 and 3 <= iterations <= 1 + 2 * CARTPOLE.wr2l.adversary_iterations
+    # Phase I's env steps: one survey pass, then two passes per iteration, each on the same lanes and each as long
+    # as its longest episode (tests/test_passes.py); the return at φ0 is the first pass's first lanes.
+    steps, lanes = int(metrics["adversary_env_steps"]), trainer.adversary_lanes
+    full_length = (1 + 2 * CARTPOLE.wr2l.adversary_iterations) * trainer.adversary_steps_per_evaluation
+    assert steps % lanes == 0 and 0 < steps <= full_length
+    first_pass, episodes = divmod(int(metrics["evaluation_env_steps"]), CARTPOLE.wr2l.episodes)
+    assert episodes == 0 and 0 < first_pass <= CARTPOLE.wr2l.episode_steps and first_pass * lanes <= steps
 
 
 def test_phase_one_from_phi0_with_starts_stays_in_the_measured_ball():

@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from wr2l_jax.coords import Coords
@@ -159,6 +160,11 @@ class AdversaryState:
       iteration: ``[]`` int32 iterations done.
       survey: ``[n]`` J at the points of :func:`phase_one`'s ``survey`` (empty without one).
       evaluations: ``[]`` int32 batched J evaluations done (each of :func:`evaluation_width` points).
+      lane_steps: ``[]`` int32 steps each lane of those evaluations was stepped, summed over them, as their
+        simulator reports them (:attr:`PassResult.steps`: the trainer's passes stop once every episode of a pass
+        has ended; :func:`phase_one`'s closures report none, 0).
+      first_lane_steps: ``[]`` int32 of those, the first evaluation's (the survey's first pass, where
+        :func:`phase_one`'s caller may play a metric of its own as lanes: the trainer's return at φ0).
     """
 
     x: jax.Array
@@ -170,6 +176,8 @@ class AdversaryState:
     iteration: jax.Array
     survey: jax.Array
     evaluations: jax.Array
+    lane_steps: jax.Array
+    first_lane_steps: jax.Array
 
 
 def closed_form_target(grad: jax.Array, ball: WassersteinBall, epsilon) -> jax.Array:
@@ -389,13 +397,18 @@ class Pass(NamedTuple):
 
 class PassResult(NamedTuple):
     """What a :class:`Pass` simulated: ``values`` ``[width]`` J at its points, ``wasserstein`` ``[]`` W at its
-    ``at`` (each meaningful only for its kind of pass)."""
+    ``at`` (each meaningful only for its kind of pass), ``steps`` ``[]`` int32 the steps its lanes were stepped
+    (0 where the simulator does not count them)."""
 
     values: jax.Array
     wasserstein: jax.Array
+    steps: jax.Array
 
 
 Simulate = Callable[[Pass], PassResult]
+
+
+_UNCOUNTED = np.zeros((), np.int32)  # the steps of a closure's pass: it does not say
 
 
 def closure_passes(objective: Objective, wasserstein: Constraint | None, with_modes: bool) -> Simulate:
@@ -406,14 +419,14 @@ def closure_passes(objective: Objective, wasserstein: Constraint | None, with_mo
     def evaluate(p: Pass) -> PassResult:
         args = (shard_batch(p.points), p.keys) + ((p.deterministic,) if with_modes else ())
         values = jax.vmap(objective)(*args)
-        return PassResult(values, jnp.full((), jnp.nan, values.dtype))
+        return PassResult(values, jnp.full((), jnp.nan, values.dtype), _UNCOUNTED)
 
     if wasserstein is None:
         return evaluate
 
     def measure(p: Pass) -> PassResult:
         w = wasserstein(p.at).astype(p.points.dtype)
-        return PassResult(jnp.full(p.points.shape[:1], jnp.nan, w.dtype), w)
+        return PassResult(jnp.full(p.points.shape[:1], jnp.nan, w.dtype), w, _UNCOUNTED)
 
     return lambda p: jax.lax.cond(p.measure, measure, evaluate, p)
 
@@ -528,6 +541,8 @@ class _Search(NamedTuple):
     slope: jax.Array  # gᵀ direction
     survey: jax.Array  # [passes · width] J at the survey's lanes
     evaluation: jax.Array  # int32 batched evaluations done
+    stepped: jax.Array  # int32 steps per lane of those evaluations (PassResult.steps)
+    first_steps: jax.Array  # int32 of those, the first evaluation's
     probe: Probe  # the W measurement the next passes take, if any
 
 
@@ -674,6 +689,9 @@ def _search(
         measuring = _spending(c.probe)
         at = c.probe.origin + probe_fraction(c.probe) * c.probe.direction
         result = simulate(Pass(points, keys, modes, measuring, at))
+        counted = jnp.where(measuring, 0, result.steps).astype(jnp.int32)
+        first_steps = jnp.where(c.evaluation == 0, counted, c.first_steps)
+        c = c._replace(stepped=c.stepped + counted, first_steps=first_steps)
         return jax.lax.cond(
             measuring,
             lambda c: after_probe(c, result.wasserstein),
@@ -689,6 +707,8 @@ def _search(
         slope=zero,
         survey=jnp.zeros(lanes, dtype),
         evaluation=jnp.zeros((), jnp.int32),
+        stepped=jnp.zeros((), jnp.int32),
+        first_steps=jnp.zeros((), jnp.int32),
         probe=start_probe(x0, jnp.zeros_like(x0), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), false, false),
     )
     done = jax.lax.while_loop(running, step, start)
@@ -696,6 +716,8 @@ def _search(
         wasserstein=ball.quadratic_distance(done.state.x),
         survey=done.survey[:lanes_of_survey],
         evaluations=first.evaluations + done.evaluation,
+        lane_steps=first.lane_steps + done.stepped,
+        first_lane_steps=jnp.where(first.evaluations == 0, done.first_steps, first.first_lane_steps),
     )
 
 
@@ -738,6 +760,8 @@ def initial_state(x0: jax.Array, ball: WassersteinBall) -> AdversaryState:
         iteration=jnp.zeros((), jnp.int32),
         survey=jnp.zeros((0,), x0.dtype),
         evaluations=jnp.zeros((), jnp.int32),
+        lane_steps=jnp.zeros((), jnp.int32),
+        first_lane_steps=jnp.zeros((), jnp.int32),
     )
 
 

@@ -65,7 +65,7 @@ class Context(NamedTuple):
       objective: ``learner state -> J(x [d], key, deterministic=False) -> []``, the policy's mean return at ``x``
         over ``WR2LConfig.episodes`` fixed-length episodes.
       phase_one: ``(state, key, survey) -> AdversaryState``: Phase I with the policy of ``state`` fixed.
-      adversary_steps_per_evaluation: env steps of one of Phase I's batched J evaluations.
+      adversary_lanes: lanes of one of Phase I's batched J evaluations (its points × ``WR2LConfig.episodes``).
       eval_env_steps: env steps of one J evaluation (one point).
     """
 
@@ -76,7 +76,7 @@ class Context(NamedTuple):
     model_at: Callable[[jax.Array], Any]
     objective: Callable[[Any], Objective]
     phase_one: Callable[[TrainerState, jax.Array, Survey | None], AdversaryState]
-    adversary_steps_per_evaluation: int
+    adversary_lanes: int
     eval_env_steps: int
 
 
@@ -89,7 +89,9 @@ class Worlds(NamedTuple):
       x: ``[d]`` the system reported as the worst case (normalised; carried to the next outer iteration).
       worst_return: ``[]`` the return the algorithm measured there (NaN where it measured none).
       metrics: extra ``[]`` metrics of this outer iteration (``adversary_env_steps``: env steps it simulated
-        beside PPO's; ``wasserstein_measured``: W at ``x``, which the trainer measures itself where it is absent).
+        beside PPO's; ``evaluation_env_steps``: of those, the return at φ0's, where it is played among them
+        (else it is a rollout of ``Trainer.eval_env_steps``); ``wasserstein_measured``: W at ``x``, which the
+        trainer measures itself where it is absent).
     """
 
     model: Any
@@ -161,7 +163,9 @@ def _wr2l(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
         "wasserstein_measured": adversary.measured,
         "adversary_grad_norm": adversary.grad_norm,
         "adversary_step": adversary.step_size,
-        "adversary_env_steps": adversary.evaluations * context.adversary_steps_per_evaluation,
+        "adversary_env_steps": adversary.lane_steps * context.adversary_lanes,
+        # The return at φ0 is the first pass's first lanes: its episodes are stepped as long as that pass.
+        "evaluation_env_steps": adversary.first_lane_steps * context.config.wr2l.episodes,
     }
     return Worlds(model=context.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective, metrics=metrics)
 

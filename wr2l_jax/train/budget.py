@@ -104,13 +104,14 @@ def apply_budget(config: TrainConfig) -> TrainConfig:
 
 
 def simulated_steps(
-    trainer: Trainer, learning: int, outer: int, adversary: int, used: int | None = None
+    trainer: Trainer, learning: int, outer: int, adversary: int, used: int | None = None, evaluation: int | None = None
 ) -> dict[str, int]:
     """``{purpose: env steps}`` of a run (module doc) after ``outer`` outer iterations, with their ``total``:
     ``learning`` the learner's steps, ``adversary`` the sum of ``adversary_env_steps`` over those iterations,
-    ``used`` the steps EPOpt's trajectory variant ranked (None for the others)."""
+    ``used`` the steps EPOpt's trajectory variant ranked (None for the others), ``evaluation`` the sum of
+    ``evaluation_env_steps`` where the algorithm reports it (None: ``outer`` rollouts of ``eval_env_steps``)."""
     config = trainer.config
-    evaluation = int(outer) * trainer.eval_env_steps
+    evaluation = int(outer) * trainer.eval_env_steps if evaluation is None else int(evaluation)
     choosing = int(adversary) - (evaluation if config.algo in NOMINAL_IN_PHASE_ONE else 0)
     steps = {"learning": int(learning)}
     if config.algo in CHARGED or choosing:
@@ -129,8 +130,19 @@ def final_steps(trainer: Trainer, state: Any, rows: Sequence[Mapping[str, Any]])
     adversary = sum(r.get("adversary_env_steps", 0) for r in rows)
     used = getattr(state.learner, "used_steps", None)  # only EPOpt's trajectory variant counts them
     return simulated_steps(
-        trainer, state.learner.env_steps, state.outer, adversary, None if used is None else int(used)
+        trainer,
+        state.learner.env_steps,
+        state.outer,
+        adversary,
+        None if used is None else int(used),
+        reported_evaluation(rows),
     )
+
+
+def reported_evaluation(rows: Sequence[Mapping[str, Any]]) -> int | None:
+    """The sum of the rows' ``evaluation_env_steps`` (None where the algorithm reports none)."""
+    reported = [r["evaluation_env_steps"] for r in rows if "evaluation_env_steps" in r]
+    return sum(reported) if reported else None
 
 
 def budget_summary(trainer: Trainer) -> dict[str, Any]:

@@ -4,8 +4,11 @@
 step once compiled: on hopper each copy costs about 20 s of XLA:CPU compile). :func:`phase_one_simulator` runs
 both kinds of :class:`~wr2l_jax.adversary.Pass` on the same ``L = width · episodes`` lanes:
 
-- **J** at ``width`` points: lane ``l`` plays episode ``l mod episodes`` at point ``l // episodes`` for
-  ``max_steps`` steps, with the keys :func:`wr2l_jax.episodes.play_episodes` would draw (the same returns).
+- **J** at ``width`` points: lane ``l`` plays episode ``l mod episodes`` at point ``l // episodes``, with the keys
+  :func:`wr2l_jax.episodes.play_episodes` would draw (the same returns), until every lane's episode has ended or
+  played ``max_steps`` steps: a pass costs its longest episode, not ``max_steps`` (an ended lane adds nothing to
+  its return, so the returns are those of ``max_steps`` steps). On a GPU a pass is a sequence of small batched
+  steps, so its length, not its width, sets Phase I's time.
 - **W** at ``at``: the first ``L // 2`` lanes step the bucket's pairs under the reference, the next ``L // 2``
   under ``at``, ``L // 2`` pairs a step, so a probe takes ``ceil(B / (L // 2))`` steps of the same loop (the
   paired measurement of :func:`wr2l_jax.wasserstein.paired_wasserstein_objective`).
@@ -59,8 +62,9 @@ def phase_one_simulator(
     """A :data:`~wr2l_jax.adversary.Simulate` for :func:`~wr2l_jax.adversary.phase_one_passes`.
 
     ``act_fn(deterministic) -> (obs, key) -> action``: the policy (its mode where ``deterministic``, a traced bool);
-    J is the mean return of ``episodes`` fixed-length episodes of ``max_steps`` steps (no early stop), W the mean
-    over ``bucket`` of the squared scaled successor distance to the reference's."""
+    J is the mean return of ``episodes`` whole episodes of at most ``max_steps`` steps, W the mean over ``bucket``
+    of the squared scaled successor distance to the reference's; ``steps`` the steps the pass took (a J pass's
+    longest episode)."""
     lanes = width * episodes
     half = lanes // 2
     if half < 1:
@@ -111,11 +115,15 @@ def phase_one_simulator(
         first = _Loop(
             start, jnp.zeros_like(start.reward), jnp.zeros((steps_w, lanes, n), dtype), jnp.zeros((), jnp.int32)
         )
-        done = jax.lax.while_loop(lambda c: c.t < steps, step, first)
+
+        def more(c: _Loop) -> jax.Array:
+            return (c.t < steps) & (p.measure | jnp.any(c.state.done == 0))
+
+        done = jax.lax.while_loop(more, step, first)
         by_pair = lambda rows: rows.reshape(-1, n)[:pairs]  # step-major: pair t · half + j
         reference, at = by_pair(done.successors[:, :half]), by_pair(done.successors[:, half : 2 * half])
         wasserstein = mean_squared_distance(at, reference).astype(dtype)
         values = jnp.mean(done.total.reshape(width, episodes), axis=1).astype(dtype)
-        return PassResult(values, wasserstein)
+        return PassResult(values, wasserstein, done.t)
 
     return simulate

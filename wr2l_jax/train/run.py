@@ -42,7 +42,7 @@ from wr2l_jax.ball_reach import ball_reach, reach_sentence
 from wr2l_jax.progress import Phase, deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
 from wr2l_jax.train.ball_check import BallCheck, ball_check, held_out_key
-from wr2l_jax.train.budget import budget_summary, final_steps, outer_steps, simulated_steps
+from wr2l_jax.train.budget import budget_summary, final_steps, outer_steps, reported_evaluation, simulated_steps
 from wr2l_jax.train.config import TrainConfig, preset
 from wr2l_jax.train.hooks import (
     Callback,
@@ -381,10 +381,13 @@ def _timed(trainer: Trainer, n: int, rows: list[dict], history: list[dict], elap
     runs trained together."""
     config = trainer.config
     adversary = sum(r.get("adversary_env_steps", 0) for r in history)
-    for r in rows:
+    for i, r in enumerate(rows):
         adversary += r.get("adversary_env_steps", 0)
+        evaluation = reported_evaluation([*history, *rows[: i + 1]])
         # Every step simulated so far, by the summary's count: curves can be drawn against it.
-        r["simulated_env_steps"] = simulated_steps(trainer, r["env_steps"], r["outer"], adversary)["total"]
+        r["simulated_env_steps"] = simulated_steps(trainer, r["env_steps"], r["outer"], adversary, None, evaluation)[
+            "total"
+        ]
         r["wall_s"] = elapsed / len(rows)
         simulated = config.env_steps_per_outer + outer_steps(trainer, r.get("adversary_env_steps", 0))
         r["env_steps_per_s"] = n * config.env_steps_per_outer / r["wall_s"]

@@ -90,13 +90,19 @@ class Trainer:
         return model_at(self.parameterization, self.coords, self.task.base_model, x)
 
     @property
-    def adversary_steps_per_evaluation(self) -> int:
-        """Env steps simulated by one of Phase I's batched J evaluations: :func:`~wr2l_jax.adversary.evaluation_width`
-        points (the gradient's samples and x; x and the line search's candidates; or a pass of the survey: the
-        probe set, the return at φ0, the candidate starts), each ``episodes`` whole scans of ``episode_steps``. The
-        measured-W probes (two steps of each bucket pair per probe) are not counted."""
+    def adversary_lanes(self) -> int:
+        """Lanes of one of Phase I's batched J evaluations: :func:`~wr2l_jax.adversary.evaluation_width` points (the
+        gradient's samples and x; x and the line search's candidates; or a pass of the survey: the probe set, the
+        return at φ0, the candidate starts), ``episodes`` episodes each."""
         cfg = self.config.wr2l
-        return evaluation_width(cfg.grad_samples, cfg.num_step_sizes) * cfg.episodes * cfg.episode_steps
+        return evaluation_width(cfg.grad_samples, cfg.num_step_sizes) * cfg.episodes
+
+    @property
+    def adversary_steps_per_evaluation(self) -> int:
+        """Env steps simulated by one of Phase I's batched J evaluations at most: every lane's episode playing
+        ``episode_steps`` (a pass stops once all its episodes have ended: the ``adversary_env_steps`` metric counts
+        what it simulated). The measured-W probes (two steps of each bucket pair per probe) are not counted."""
+        return self.adversary_lanes * self.config.wr2l.episode_steps
 
     @property
     def adversary_steps_per_iteration(self) -> int:
@@ -263,8 +269,6 @@ class Trainer:
         cfg = self.config.wr2l
 
         def objective(x: jax.Array, key: jax.Array, deterministic=False) -> jax.Array:
-            # Fixed-length episodes: the env steps a Phase I evaluation simulates are then known exactly
-            # (adversary_steps_per_evaluation), which the throughput numbers count.
             return return_objective(
                 self.task,
                 self.parameterization,
@@ -272,7 +276,6 @@ class Trainer:
                 self.learner.act_fn(learner_state, deterministic),
                 num_episodes=cfg.episodes,
                 max_steps=cfg.episode_steps,
-                stop_early=False,
             )(x, key)
 
         return objective
@@ -332,7 +335,7 @@ class Trainer:
             model_at=self.model_at,
             objective=self.objective,
             phase_one=self.phase_one,
-            adversary_steps_per_evaluation=self.adversary_steps_per_evaluation,
+            adversary_lanes=self.adversary_lanes,
             eval_env_steps=self.eval_env_steps,
         )
 
