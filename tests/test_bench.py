@@ -42,10 +42,12 @@ def test_training_steps_fractions_and_ratios(bench):
     steps = t["env_steps_per_outer"]
     assert steps["ppo"] == c["ppo_iterations"] * c["batch"] * c["num_steps"]
     # One survey pass (the return at φ0, the probe set), then two batched passes per Phase I iteration (gradient
-    # samples + x; x + line-search candidates), the shorter padded to the longer: every point simulated is counted.
-    width = max(c["grad_samples"], c["num_step_sizes"]) + 1
+    # samples + x; x + line-search candidates), the shorter padded to the longer: every lane simulated is counted,
+    # for as long as its pass ran (a pass stops at its longest episode: tests/test_passes.py).
+    lanes = (max(c["grad_samples"], c["num_step_sizes"]) + 1) * c["episodes"]
     passes = 1 + 2 * t["adversary_iterations_run"]
-    assert steps["adversary"] == passes * width * c["episodes"] * c["episode_steps"] > 0
+    phase_one = steps["adversary"]
+    assert phase_one % lanes == 0 and passes * lanes <= phase_one <= passes * lanes * c["episode_steps"]
     assert steps["total"] == steps["ppo"] + steps["adversary"]
     for name in ("compile_s", "outer_iteration_s", "env_steps_per_s", "ppo_env_steps_per_s", *t["pieces_s"]):
         assert _positive(t["pieces_s"].get(name, t.get(name))), name
