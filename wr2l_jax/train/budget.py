@@ -6,10 +6,11 @@ Every outer iteration simulates env steps for up to four purposes:
   trajectory variant every step of its whole-episode rollouts, of which it ranks only the first episodes:
   ``learning_used``, a part of ``learning``).
 - ``phase_one``: WR²L's adversary, its batched return evaluations (``adversary_env_steps``: the survey pass with
-  the probe set, then two passes per iteration), less the lane that plays the return at φ0.
+  the probe set, then two passes per iteration, each for as long as its longest episode), less the lanes that play
+  the return at φ0 (``evaluation_env_steps``).
 - ``scoring``: EPOpt's episodes that score the candidate systems (``adversary_env_steps``).
-- ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps``; WR²L plays it as
-  a lane of Phase I's first batch, the others in a rollout of its own).
+- ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps`` in a rollout of its
+  own; WR²L plays it as lanes of Phase I's first batch, ``evaluation_env_steps``).
 
 plus ``bucket``, the (s, a) pairs collected once at φ0 (none where ``Algorithm.uses_bucket`` is off). An algorithm
 registered beside these (:func:`wr2l_jax.train.algorithms.register`) that reports ``adversary_env_steps`` has them
