@@ -28,15 +28,20 @@ def fresh(request):
     return trainer, jax.jit(trainer.init)(jax.random.PRNGKey(0))
 
 
-def test_a_pass_returns_what_the_vmapped_objective_and_the_paired_w_return(fresh):
-    trainer, state = fresh
-    cfg = trainer.config.wr2l
-    adversary = cfg.adversary(state.epsilon)
+def _pass_inputs(trainer, state, seed: int, every: int):
+    """``(points [width, d], keys [width], modes [width], d)`` of one pass: points uniform within ±0.3 of φ0, every
+    ``every``-th point played by the policy's mode."""
+    adversary = trainer.config.wr2l.adversary(state.epsilon)
     width = evaluation_width(adversary.grad_samples, adversary.num_step_sizes)
     d = state.x.shape[0]
-    points = jax.random.uniform(jax.random.PRNGKey(1), (width, d), minval=-0.3, maxval=0.3)
-    keys = jax.random.split(jax.random.PRNGKey(2), width)
-    modes = jnp.arange(width) % 2 == 0
+    k_points, k_keys = jax.random.split(jax.random.PRNGKey(seed))
+    points = jax.random.uniform(k_points, (width, d), minval=-0.3, maxval=0.3)
+    return points, jax.random.split(k_keys, width), jnp.arange(width) % every == 0, d
+
+
+def test_a_pass_returns_what_the_vmapped_objective_and_the_paired_w_return(fresh):
+    trainer, state = fresh
+    points, keys, modes, d = _pass_inputs(trainer, state, seed=1, every=2)
     at = jnp.full((d,), 0.2)
 
     # One compiled pass for both kinds (``measure`` traced), and each truth in a program of its own: the pendulum's
@@ -62,12 +67,7 @@ def test_a_j_pass_stops_when_its_longest_episode_ends():
     trainer = _trainer("cartpole", episode_steps=200)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     cfg = trainer.config.wr2l
-    adversary = cfg.adversary(state.epsilon)
-    width = evaluation_width(adversary.grad_samples, adversary.num_step_sizes)
-    d = state.x.shape[0]
-    points = jax.random.uniform(jax.random.PRNGKey(4), (width, d), minval=-0.3, maxval=0.3)
-    keys = jax.random.split(jax.random.PRNGKey(5), width)
-    modes = jnp.arange(width) % 3 == 0
+    points, keys, modes, d = _pass_inputs(trainer, state, seed=4, every=3)
     at = jnp.zeros((d,))
     result = jax.jit(lambda s: trainer.phase_one_simulator(s)(Pass(points, keys, modes, jnp.asarray(False), at)))(state)
 
