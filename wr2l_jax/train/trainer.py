@@ -269,6 +269,7 @@ class Trainer:
         cfg = self.config.wr2l
 
         def objective(x: jax.Array, key: jax.Array, deterministic=False) -> jax.Array:
+            # Fixed-length episodes: EPOpt's scoring counts its steps as candidates × eval_env_steps.
             return return_objective(
                 self.task,
                 self.parameterization,
@@ -276,6 +277,7 @@ class Trainer:
                 self.learner.act_fn(learner_state, deterministic),
                 num_episodes=cfg.episodes,
                 max_steps=cfg.episode_steps,
+                stop_early=False,
             )(x, key)
 
         return objective
