@@ -541,8 +541,6 @@ class _Search(NamedTuple):
     slope: jax.Array  # gᵀ direction
     survey: jax.Array  # [passes · width] J at the survey's lanes
     evaluation: jax.Array  # int32 batched evaluations done
-    stepped: jax.Array  # int32 steps per lane of those evaluations (PassResult.steps)
-    first_steps: jax.Array  # int32 of those, the first evaluation's
     probe: Probe  # the W measurement the next passes take, if any
 
 
@@ -690,8 +688,12 @@ def _search(
         at = c.probe.origin + probe_fraction(c.probe) * c.probe.direction
         result = simulate(Pass(points, keys, modes, measuring, at))
         counted = jnp.where(measuring, 0, result.steps).astype(jnp.int32)
-        first_steps = jnp.where(c.evaluation == 0, counted, c.first_steps)
-        c = c._replace(stepped=c.stepped + counted, first_steps=first_steps)
+        very_first = (first.evaluations == 0) & (c.evaluation == 0)  # of every search on this state
+        state = c.state.replace(
+            lane_steps=c.state.lane_steps + counted,
+            first_lane_steps=jnp.where(very_first, counted, c.state.first_lane_steps),
+        )
+        c = c._replace(state=state)
         return jax.lax.cond(
             measuring,
             lambda c: after_probe(c, result.wasserstein),
@@ -707,8 +709,6 @@ def _search(
         slope=zero,
         survey=jnp.zeros(lanes, dtype),
         evaluation=jnp.zeros((), jnp.int32),
-        stepped=jnp.zeros((), jnp.int32),
-        first_steps=jnp.zeros((), jnp.int32),
         probe=start_probe(x0, jnp.zeros_like(x0), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), false, false),
     )
     done = jax.lax.while_loop(running, step, start)
@@ -716,8 +716,6 @@ def _search(
         wasserstein=ball.quadratic_distance(done.state.x),
         survey=done.survey[:lanes_of_survey],
         evaluations=first.evaluations + done.evaluation,
-        lane_steps=first.lane_steps + done.stepped,
-        first_lane_steps=jnp.where(first.evaluations == 0, done.first_steps, first.first_lane_steps),
     )
 
 

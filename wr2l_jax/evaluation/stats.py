@@ -106,17 +106,25 @@ def bootstrap_interval(
     return Interval(float(low), float(high))
 
 
-def welch(a, b) -> WelchTest:
-    """Welch's t-test of the means of ``a`` ``[n_a]`` and ``b`` ``[n_b]`` (at least 2 values each), as
-    ``scipy.stats.ttest_ind(a, b, equal_var=False)``. Both groups without spread: ``t = ±inf``, ``p = 0`` where the
-    means differ, NaN where they are equal; ``dof`` is then NaN."""
+def _welch_terms(a, b) -> tuple[float, float, float]:
+    """``(mean(a) − mean(b), its squared standard error, Welch–Satterthwaite degrees of freedom)`` of ``a`` and
+    ``b`` (at least 2 values each); the degrees of freedom are NaN where the standard error is 0."""
     a, b = _values(a, "a", 2), _values(b, "b", 2)
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
     diff = float(a.mean() - b.mean())
     if va + vb == 0.0:
+        return diff, 0.0, math.nan
+    return diff, float(va + vb), float((va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)))
+
+
+def welch(a, b) -> WelchTest:
+    """Welch's t-test of the means of ``a`` ``[n_a]`` and ``b`` ``[n_b]`` (at least 2 values each), as
+    ``scipy.stats.ttest_ind(a, b, equal_var=False)``. Both groups without spread: ``t = ±inf``, ``p = 0`` where the
+    means differ, NaN where they are equal; ``dof`` is then NaN."""
+    diff, variance, dof = _welch_terms(a, b)
+    if variance == 0.0:
         return WelchTest(math.copysign(math.inf, diff), math.nan, 0.0) if diff else WelchTest(*[math.nan] * 3)
-    t = diff / math.sqrt(va + vb)
-    dof = float((va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)))
+    t = diff / math.sqrt(variance)
     from scipy import stats
 
     return WelchTest(t, dof, float(2.0 * stats.t.sf(abs(t), dof)))
@@ -126,14 +134,11 @@ def welch_difference_interval(a, b, level: float = LEVEL) -> Interval:
     """The ``level`` interval of ``mean(a) − mean(b)`` (at least 2 values each) with Welch's standard error and
     degrees of freedom, as ``scipy.stats.ttest_ind(a, b, equal_var=False).confidence_interval(level)``; both groups
     without spread: the difference itself at both ends."""
-    test = welch(a, b)  # validates a and b
-    a, b = _values(a), _values(b)
-    diff = float(a.mean() - b.mean())
-    se = math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
-    if se == 0.0:
+    diff, variance, dof = _welch_terms(a, b)
+    if variance == 0.0:
         t_quantile(level, 1)  # validates level
         return Interval(diff, diff)
-    half = t_quantile(level, test.dof) * se
+    half = t_quantile(level, dof) * math.sqrt(variance)
     return Interval(diff - half, diff + half)
 
 

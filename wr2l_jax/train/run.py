@@ -381,9 +381,11 @@ def _timed(trainer: Trainer, n: int, rows: list[dict], history: list[dict], elap
     runs trained together."""
     config = trainer.config
     adversary = sum(r.get("adversary_env_steps", 0) for r in history)
-    for i, r in enumerate(rows):
+    evaluation = reported_evaluation(history)
+    for r in rows:
         adversary += r.get("adversary_env_steps", 0)
-        evaluation = reported_evaluation([*history, *rows[: i + 1]])
+        if "evaluation_env_steps" in r:
+            evaluation = (evaluation or 0) + r["evaluation_env_steps"]
         # Every step simulated so far, by the summary's count: curves can be drawn against it.
         r["simulated_env_steps"] = simulated_steps(trainer, r["env_steps"], r["outer"], adversary, None, evaluation)[
             "total"
