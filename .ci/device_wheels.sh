@@ -9,7 +9,8 @@
 set -euo pipefail
 UV=${UV:-uv}
 grep -qx '/.whl/' .git/info/exclude 2>/dev/null || echo '/.whl/' >> .git/info/exclude
-pkgs="mujoco mujoco-core mujoco-studio mujoco-studio-wasm mujoco-mjx brax trimesh glfw pyopengl jaxopt ml-collections
+# mujoco-studio(-wasm) and pyopengl are mujoco dependencies for its viewer, which nothing here imports.
+pkgs="mujoco mujoco-core mujoco-mjx brax trimesh glfw jaxopt ml-collections
       tensorboardx gymnasium farama-notifications ott-jax lineax equinox jaxtyping wadler-lindig $*"
 # The lock's pins as requirement lines with markers; keep those that hold on the GPU machine and are wanted.
 mapfile -t spec < <("$UV" export --frozen --no-hashes --no-emit-project --no-header --all-extras --format requirements-txt |
@@ -35,3 +36,18 @@ python3 -m pip download -q --no-deps --only-binary=:all: --python-version 3.12 -
   --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 --platform manylinux_2_17_x86_64 \
   --platform manylinux2014_x86_64 --platform manylinux1_x86_64 -d .whl "${spec[@]}"
 du -sh .whl; ls .whl
+# mujoco-mjx ships 6.5 MB of its own test models that nothing here loads; the device's carry is capped at 64 MiB
+# with the working tree and a stage's checkpoints, so the wheel goes without them (RECORD rewritten to match).
+python3 - .whl/mujoco_mjx-*.whl <<'PY'
+import sys, zipfile
+path = sys.argv[1]
+drop = "mujoco/mjx/test_data/"
+with zipfile.ZipFile(path) as src:
+    items = [(i, src.read(i)) for i in src.infolist() if not i.filename.startswith(drop)]
+with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as dst:
+    for info, data in items:
+        if info.filename.endswith(".dist-info/RECORD"):
+            data = b"".join(line + b"\n" for line in data.splitlines() if not line.startswith(drop.encode()))
+        dst.writestr(info, data)
+PY
+du -sh .whl
