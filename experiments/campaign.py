@@ -15,8 +15,9 @@ stages run (JSON, Markdown, PNG, logs; no TensorBoard files) and every run's lat
 ``.tar.gz``, the form the device machine returns best; unpack it at the repository root (``tar xzf
 campaign.tar.gz``) and commit ``campaign/`` to carry the results (and which stages are done) into the next
 session. The checkpoints stay out of git (``.gitignore``): a stage cut short on one machine continues on a fresh
-one when the next device call carries its ``campaign/<stage>`` folder (the device's ``carry``) and runs it with
-``--resume``.
+one (or a warm one) when the archive is unpacked here first (the run directories' ``config.json`` and metrics
+travel as untracked files) and the next device call carries the folders its checkpoints are in (printed at the
+end of the call, e.g. ``campaign/fig3``) and runs it with ``--resume``.
 
 The stages and their budgets are in :data:`STAGES`; ``docs/benchmarks.md`` records what each one measured and the
 device discipline: ask the device's ``status`` first, one call per stage group, never retry in a loop.
@@ -306,6 +307,19 @@ def _latest_step(checkpoints: str) -> str | None:
     return max(steps, key=int) if steps else None
 
 
+def checkpoint_folders(name: str, root: str) -> list[str]:
+    """The folders of stage ``name`` (its own and the one it shares) that hold run checkpoints, relative to the
+    repository: what a device call that resumes the stage on a fresh machine must carry (checkpoints are ignored
+    by git, so they travel only when carried)."""
+    stage = STAGES[name]
+    found = []
+    for folder in dict.fromkeys(f for f in (name, stage.shared) if f):
+        full = os.path.join(root, folder)
+        if any(CHECKPOINTS in dirs for _, dirs, _ in os.walk(full)):
+            found.append(os.path.relpath(full, os.path.dirname(root)))
+    return found
+
+
 def write_archive(path: str, root: str, names: list[str]) -> None:
     """The small result files of the stages ``names`` (and the directories they share), and of every
     ``checkpoints`` folder in them the latest step whole, in one ``.tar.gz`` with paths ``campaign/<stage>/...``."""
@@ -366,6 +380,13 @@ def main(argv: list[str] | None = None) -> int:
         ran.append(name)
         if args.archive:  # after every stage, so a call cut off still returns what finished
             write_archive(args.archive, args.root, ran)
+    for name in ran:
+        if stage_status(name, args.root) != "done" and (folders := checkpoint_folders(name, args.root)):
+            print(
+                f"[campaign] {name} continues from its checkpoints: unpack the archive at the repository root, then"
+                f" run it with --resume, carrying {json.dumps(folders)}",
+                flush=True,
+            )
     return 0
 
 

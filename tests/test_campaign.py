@@ -112,3 +112,20 @@ def test_an_archived_checkpoint_restores_on_a_fresh_machine(campaign, tmp_path):
     assert restored.latest_step() == 2 and restored.all_steps() == [2]
     state = restored.restore(2, args=ocp.args.StandardRestore({"x": np.zeros(3)}))
     np.testing.assert_array_equal(state["x"], np.full(3, 2.0))
+
+
+def test_a_stage_cut_short_says_which_folders_the_next_call_carries(campaign, tmp_path, monkeypatch, capsys):
+    """Checkpoints are ignored by git: a stage that timed out names the folders holding them (its own and the one it
+    shares), so the next device call carries exactly those; a finished stage or one without checkpoints says nothing."""
+    root = tmp_path / "campaign"
+    checkpoints = root / "shared" / "runs" / "r1" / "checkpoints" / "3"
+    checkpoints.mkdir(parents=True)
+    cut = campaign.Stage("cut", (("python", "-c", "import time; time.sleep(30)"),), 1.0, "test", shared="shared")
+    monkeypatch.setitem(campaign.STAGES, "cut", cut)
+    monkeypatch.setitem(campaign.STAGES, "quick", _stage(campaign, "quick", "pass"))
+    assert campaign.checkpoint_folders("cut", str(root)) == [os.path.join("campaign", "shared")]
+    assert campaign.checkpoint_folders("quick", str(root)) == []
+    assert campaign.main(["quick", "cut", "--root", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "cut continues from its checkpoints" in out and '["campaign/shared"]' in out
+    assert "quick continues" not in out

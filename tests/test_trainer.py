@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -212,6 +213,16 @@ def test_config_errors(make, match):
 def test_existing_run_needs_resume(cartpole_run):
     with pytest.raises(ValueError, match="already holds a run; pass --resume"):
         train_run(CARTPOLE, cartpole_run[0], progress=False)
+
+
+def test_checkpoints_without_their_config_are_refused_by_name(cartpole_run, tmp_path):
+    """A run directory's checkpoints that travelled without its config.json (a device call that carried only the
+    ignored files) are neither overwritten nor mistaken for a finished run."""
+    copied = tmp_path / "copied"
+    shutil.copytree(os.path.join(cartpole_run[0], "checkpoints"), copied / "checkpoints")
+    with pytest.raises(ValueError, match="holds checkpoints but no config.json"):
+        train_run(CARTPOLE, str(copied), progress=False)
+    assert not (copied / "config.json").exists()
 
 
 def test_domain_randomisation_draws_a_system_per_episode_inside_its_box():
