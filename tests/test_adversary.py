@@ -24,6 +24,8 @@ from wr2l_jax.adversary import (
     return_gradient,
     search_direction,
     semi_axis_ends,
+    survey_passes,
+    survey_rides_the_line_search,
 )
 from wr2l_jax.coords import Coords
 from wr2l_jax.envs import make
@@ -355,6 +357,32 @@ def test_the_survey_returns_the_objective_at_its_points_and_leaves_the_search_un
     plain = run(sampled_toy_objective, ball, jnp.zeros(3), key, config)
     np.testing.assert_array_equal(with_survey.x, plain.x)
     assert int(with_survey.evaluations) == 1 + int(plain.evaluations)
+
+
+def test_a_survey_that_fits_rides_the_first_line_search_with_the_same_returns():
+    """17 lanes a pass, 5 of them the line search's: the 7 probes ride its first pass (no pass of their own), with
+    the returns a brute-force evaluation gives them and the search's path unchanged."""
+    ball = ball_for(H0)
+    probes = probe_set(ball, EPSILON)
+    keys = jax.random.split(jax.random.PRNGKey(9), 7)
+    modes = jnp.arange(7) % 3 == 0
+
+    def moded(x, k, deterministic):
+        return sampled_toy_objective(x, k) + jnp.where(deterministic, 100.0, 0.0)
+
+    config = AdversaryConfig(epsilon=EPSILON, grad_samples=16, num_step_sizes=4, adversary_iterations=3)
+    assert survey_rides_the_line_search(7, config) and survey_passes(7, config) == 0
+    assert survey_passes(7, config.replace(starts=2)) == 1  # candidates first: a pass of its own
+    assert survey_passes(13, config) == 1  # 13 > 17 - 5 lanes
+    run = jax.jit(phase_one, static_argnums=0)
+    key = jax.random.PRNGKey(5)
+    with_survey = run(moded, ball, jnp.zeros(3), key, config, survey=Survey(probes, keys, modes))
+    brute = jax.vmap(sampled_toy_objective)(probes, keys) + jnp.where(modes, 100.0, 0.0)
+    np.testing.assert_allclose(with_survey.survey, brute, rtol=1e-6)
+    plain = run(sampled_toy_objective, ball, jnp.zeros(3), key, config)
+    np.testing.assert_array_equal(with_survey.x, plain.x)
+    np.testing.assert_array_equal(with_survey.objective, plain.objective)
+    assert int(with_survey.evaluations) == int(plain.evaluations) == 2 * int(plain.iteration)
 
 
 def test_the_probe_set_is_held_to_the_measured_ball():

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from wr2l_jax.adversary import Pass, evaluation_width, phase_one
+from wr2l_jax.adversary import Pass, evaluation_width, phase_one, survey_rides_the_line_search
 from wr2l_jax.episodes import play_episodes
 from wr2l_jax.train.algorithms import wr2l_survey
 from wr2l_jax.train.config import preset
@@ -85,13 +85,22 @@ def test_a_j_pass_stops_when_its_longest_episode_ends():
     assert int(result.steps) == longest < cfg.episode_steps
 
 
-def test_phase_one_through_the_simulator_is_phase_one_through_j_and_w():
+@pytest.mark.parametrize(
+    "wr2l",
+    [{"starts": 2}, {"grad_samples": 8}],
+    ids=["survey-before-the-starts", "survey-riding-the-first-line-search"],
+)
+def test_phase_one_through_the_simulator_is_phase_one_through_j_and_w(wr2l):
     """The task enters the search only through its passes (the test above, on both tasks): the whole Phase I is
-    compared on the cart-pole, whose programs compile in seconds."""
-    trainer = _trainer("cartpole", starts=2)
+    compared on the cart-pole, whose programs compile in seconds; the survey's returns (the return at φ0 and the
+    probe set) against the vmapped objective at its points, and the steps of the pass it ran in (the return at φ0's,
+    ``first_lane_steps``) against its episodes' lengths. With 8 gradient samples a pass has 9 lanes, the line
+    search 3 of them: the survey's 4 ride its first pass."""
+    trainer = _trainer("cartpole", **wr2l)
     state = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     cfg = trainer.config.wr2l
     survey = wr2l_survey(trainer.context, state)
+    assert survey_rides_the_line_search(survey.points.shape[0], cfg) == ("grad_samples" in wr2l)
     key = jax.random.PRNGKey(3)
 
     def closures(state):
@@ -106,3 +115,23 @@ def test_phase_one_through_the_simulator_is_phase_one_through_j_and_w():
     for name in ("x", "objective", "measured", "survey", "grad_norm", "step_size"):
         np.testing.assert_allclose(getattr(found, name), getattr(truth, name), rtol=1e-5, atol=1e-5, err_msg=name)
     assert np.isfinite(float(found.measured))
+
+    def brute(s):
+        policy = lambda mode: trainer.learner.act_fn(s.learner, mode)  # noqa: E731
+
+        def one(x, k, mode):
+            played = play_episodes(
+                trainer.task,
+                trainer.model_at(x),
+                policy(mode),
+                k,
+                num_episodes=cfg.episodes,
+                max_steps=cfg.episode_steps,
+            )
+            return jnp.mean(played.returns), jnp.max(played.lengths)
+
+        return jax.vmap(one)(survey.points, survey.keys, survey.deterministic)
+
+    returns, lengths = jax.jit(brute)(state)
+    np.testing.assert_allclose(found.survey, returns, rtol=1e-5, atol=1e-4)
+    assert int(jnp.max(lengths)) <= int(found.first_lane_steps) <= cfg.episode_steps

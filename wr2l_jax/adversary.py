@@ -20,7 +20,8 @@ W(x + t·p) ≤ ε (:func:`feasible_fraction`, bisection on one bucket simulatio
 A linearisation finds the minimum of the basin it starts in. Wide before deep: with ``AdversaryConfig.starts = K``
 the current point competes with K points on the ball's surface (its semi-axis ends, then random directions) in one
 batched evaluation before the first iteration, and the worst starts the iterations (K = 0 is the paper's Phase I).
-A :class:`Survey` of further points (a fixed probe set, the policy's return at φ0) rides in that batch.
+A :class:`Survey` of further points (a fixed probe set, the policy's return at φ0) rides in that batch, or, without
+starts, in the lanes the first line search leaves free where it fits (:func:`survey_rides_the_line_search`).
 
 :func:`phase_one` is one ``lax.while_loop`` over passes: each pass is a batched J evaluation of
 :func:`evaluation_width` points or one W probe of a bisection, so a program holds one copy of J's rollout and one
@@ -163,8 +164,9 @@ class AdversaryState:
       lane_steps: ``[]`` int32 steps each lane of those evaluations was stepped, summed over them, as their
         simulator reports them (:attr:`PassResult.steps`: the trainer's passes stop once every episode of a pass
         has ended; :func:`phase_one`'s closures report none, 0).
-      first_lane_steps: ``[]`` int32 of those, the first evaluation's (the survey's first pass, where
-        :func:`phase_one`'s caller may play a metric of its own as lanes: the trainer's return at φ0).
+      first_lane_steps: ``[]`` int32 of those, the pass's that carried the survey's first point (its first pass, or
+        the first line search's where the survey rides it), where :func:`phase_one`'s caller may play a metric of
+        its own as lanes: the trainer's return at φ0).
     """
 
     x: jax.Array
@@ -307,11 +309,24 @@ def evaluation_width(grad_samples: int, num_step_sizes: int) -> int:
     return max(grad_samples, num_step_sizes) + 1
 
 
-def survey_passes(survey_size: int, starts: int, width: int) -> int:
-    """Batched evaluations the survey takes before the first iteration: its ``survey_size`` points, and with
-    ``starts`` the current x and the candidate starts, ``width`` points a pass."""
-    lanes = survey_size + (starts + 1 if starts else 0)
-    return -(-lanes // width)
+def survey_passes(survey_size: int, config) -> int:
+    """Batched evaluations of their own the survey takes before the first iteration: its ``survey_size`` points, and
+    with ``config.starts`` the current x and the candidate starts, :func:`evaluation_width` points a pass. None
+    where nothing has to come first (no starts) and the survey fits the lanes the first line search leaves free
+    (:func:`survey_rides_the_line_search`). ``config``: an :class:`AdversaryConfig` or a config with its fields."""
+    if survey_rides_the_line_search(survey_size, config):
+        return 0
+    lanes = survey_size + (config.starts + 1 if config.starts else 0)
+    return -(-lanes // evaluation_width(config.grad_samples, config.num_step_sizes))
+
+
+def survey_rides_the_line_search(survey_size: int, config) -> bool:
+    """Whether a survey of ``survey_size`` points (the return at φ0 and the probe set, no starts) is evaluated in
+    the first line search's pass, in the lanes its ``num_step_sizes + 1`` points leave free: the policy is fixed
+    through Phase I and every point has its own key, so its returns are the same in whichever pass it runs, and a
+    pass of its own (a rollout in sequence, the GPU's cost) is saved."""
+    free = evaluation_width(config.grad_samples, config.num_step_sizes) - (config.num_step_sizes + 1)
+    return 0 < survey_size <= free and not config.starts
 
 
 def _padded(points: jax.Array, x: jax.Array, width: int) -> jax.Array:
@@ -362,8 +377,9 @@ def probe_set(ball: WassersteinBall, epsilon, wasserstein: Constraint | None = N
 
 
 class Survey(NamedTuple):
-    """Points Phase I evaluates before its first iteration, in the batched evaluation its own points go through
-    (one copy of the rollout in a program): a fixed probe set, the policy's return at φ0, ...
+    """Points Phase I evaluates in the batched evaluations its own points go through (one copy of the rollout in a
+    program): a fixed probe set, the policy's return at φ0, ... Before the first iteration, with the candidate
+    starts; without starts, in the first line search's free lanes where it fits (:func:`survey_passes`).
 
     Attributes:
       points: ``[n, d]`` normalised parameters.
@@ -539,7 +555,7 @@ class _Search(NamedTuple):
     state: AdversaryState
     direction: jax.Array  # [d] the step from state.x that the line search tries (shortened to the measured ball)
     slope: jax.Array  # gᵀ direction
-    survey: jax.Array  # [passes · width] J at the survey's lanes
+    survey: jax.Array  # [max(passes, 1) · width] J at the survey's lanes
     evaluation: jax.Array  # int32 batched evaluations done
     probe: Probe  # the W measurement the next passes take, if any
 
@@ -569,7 +585,9 @@ def _search(
     if survey is None:
         survey = Survey(jnp.zeros((0, d), dtype), jnp.zeros((0,) + episode_key0.shape, episode_key0.dtype))
     lanes_of_survey = survey.points.shape[0]
-    passes = survey_passes(lanes_of_survey, config.starts, width)
+    passes = survey_passes(lanes_of_survey, config)
+    riding = survey_rides_the_line_search(lanes_of_survey, config)  # then the first line search carries the survey
+    trials = config.num_step_sizes + 1  # the line search's own points: x and its candidates
     survey_points, survey_keys = survey.points, survey.keys
     survey_modes = jnp.zeros(lanes_of_survey, bool) if survey.deterministic is None else survey.deterministic
     if config.starts:
@@ -608,7 +626,11 @@ def _search(
         return c._replace(state=c.state.replace(grad_norm=grad_norm), slope=grad @ direction, direction=direction)
 
     def after_line_search(c: _Search, values: jax.Array) -> _Search:
-        current, trial = values[0], values[1 : config.num_step_sizes + 1]
+        current, trial = values[0], values[1:trials]
+        if riding:
+            carried = c.state.iteration == first.iteration
+            found = jnp.where(carried, values[trials : trials + lanes_of_survey], c.survey[:lanes_of_survey])
+            c = c._replace(survey=c.survey.at[:lanes_of_survey].set(found))
         accepted = (trial <= current + config.armijo * alphas * c.slope) & (c.slope < 0.0)
         first_accepted, found = jnp.argmax(accepted), jnp.any(accepted)
         alpha = jnp.where(found, alphas[first_accepted], 0.0)
@@ -684,11 +706,20 @@ def _search(
             jnp.broadcast_to(episode_key, (width,) + episode_key.shape),
         )
         modes = (kind == _SURVEY) & jax.lax.dynamic_slice(survey_modes, (chunk,), (width,))
+        if riding:  # the first line search's free lanes play the survey's points, with their keys and modes
+            lane = jnp.arange(width)
+            carries = (kind == _LINE_SEARCH) & (c.state.iteration == first.iteration)
+            carried = carries & (lane >= trials) & (lane < trials + lanes_of_survey)
+            of = jnp.clip(lane - trials, 0, lanes_of_survey - 1)
+            points = jnp.where(carried[:, None], survey_points[of], points)
+            keys = jnp.where(carried.reshape((width,) + (1,) * (keys.ndim - 1)), survey_keys[of], keys)
+            modes = jnp.where(carried, survey_modes[of], modes)
         measuring = _spending(c.probe)
         at = c.probe.origin + probe_fraction(c.probe) * c.probe.direction
         result = simulate(Pass(points, keys, modes, measuring, at))
         counted = jnp.where(measuring, 0, result.steps).astype(jnp.int32)
-        very_first = (first.evaluations == 0) & (c.evaluation == 0)  # of every search on this state
+        # The return at φ0 is the survey's first lane: the first pass, or the first line search when it rides there.
+        very_first = (first.evaluations == 0) & (c.evaluation == (1 if riding else 0)) & ~measuring
         state = c.state.replace(
             lane_steps=c.state.lane_steps + counted,
             first_lane_steps=jnp.where(very_first, counted, c.state.first_lane_steps),
@@ -780,7 +811,8 @@ def phase_one(
     With ``config.starts = K`` the current ``x0`` competes with K points on the ball's surface
     (:func:`boundary_candidates`), evaluated in one batch before the first iteration; the worst, held to the
     measured ball along its ray from the center, starts the iterations (``K = 0``: the paper's Phase I from
-    ``x0``). ``survey`` points are evaluated in the same batch; their returns are ``AdversaryState.survey``.
+    ``x0``). ``survey`` points are evaluated in the same batch (without starts, in the first line search's pass
+    where they fit its free lanes); their returns are ``AdversaryState.survey``.
 
     One ``lax.while_loop`` over passes (the survey's evaluations, then two per iteration, each followed by the
     W probes it needs); iteration ``j`` uses ``fold_in(key, j)``. Returns the final state; ``state.x`` is the worst

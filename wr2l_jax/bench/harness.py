@@ -179,7 +179,7 @@ def _training_result(
     tc, wr2l = cfg.train, cfg.train.wr2l
     ppo_steps = tc.ppo_iterations * tc.ppo.static.batch_size
     adversary_steps = int(np.asarray(chunk_metrics["adversary_env_steps"])[0])
-    # The return at φ0 is played in Phase I's first batch (the survey), so the adversary's steps hold it.
+    # The return at φ0 is played in a batch of Phase I (the survey), so the adversary's steps hold it.
     steps = {"ppo": ppo_steps, "adversary": adversary_steps}
     steps["total"] = sum(steps.values())
     per_outer = {

@@ -142,7 +142,7 @@ class Algorithm:
 
 
 def wr2l_survey(context: Context, state: TrainerState) -> Survey:
-    """What WR²L's Phase I plays in its first batch beside its own points: the deterministic policy at φ0 (the
+    """What WR²L's Phase I plays in its batches beside its own points: the deterministic policy at φ0 (the
     ``return_nominal`` metric, with the outer iteration's key for it), then the sampled policy at the ball's probe set
     (``state.probes``), so neither has a rollout of its own in the program."""
     probes = state.probes.shape[0]
@@ -164,7 +164,7 @@ def _wr2l(context: Context, state: TrainerState, key: jax.Array) -> Worlds:
         "adversary_grad_norm": adversary.grad_norm,
         "adversary_step": adversary.step_size,
         "adversary_env_steps": adversary.lane_steps * context.adversary_lanes,
-        # The return at φ0 is the first pass's first lanes: its episodes are stepped as long as that pass.
+        # The return at φ0 is the survey's first lanes: its episodes are stepped as long as the pass carrying them.
         "evaluation_env_steps": adversary.first_lane_steps * context.config.wr2l.episodes,
     }
     return Worlds(model=context.model_at(adversary.x), x=adversary.x, worst_return=adversary.objective, metrics=metrics)

@@ -5,12 +5,13 @@ Every outer iteration simulates env steps for up to four purposes:
 - ``learning``: Phase II, the learner's rollouts (``state.learner.env_steps``; RARL's counts both agents', EPOpt's
   trajectory variant every step of its whole-episode rollouts, of which it ranks only the first episodes:
   ``learning_used``, a part of ``learning``).
-- ``phase_one``: WR²L's adversary, its batched return evaluations (``adversary_env_steps``: the survey pass with
-  the probe set, then two passes per iteration, each for as long as its longest episode), less the lanes that play
-  the return at φ0 (``evaluation_env_steps``).
+- ``phase_one``: WR²L's adversary, its batched return evaluations (``adversary_env_steps``: two passes per
+  iteration, each for as long as its longest episode, and a survey pass with the probe set before them unless the
+  survey rides the first line search's free lanes), less the lanes that play the return at φ0
+  (``evaluation_env_steps``).
 - ``scoring``: EPOpt's episodes that score the candidate systems (``adversary_env_steps``).
 - ``evaluation``: the return-at-φ0 metric of every outer iteration (``Trainer.eval_env_steps`` in a rollout of its
-  own; WR²L plays it as lanes of Phase I's first batch, ``evaluation_env_steps``).
+  own; WR²L plays it as lanes of Phase I's batch that carries the survey, ``evaluation_env_steps``).
 
 plus ``bucket``, the (s, a) pairs collected once at φ0 (none where ``Algorithm.uses_bucket`` is off). An algorithm
 registered beside these (:func:`wr2l_jax.train.algorithms.register`) that reports ``adversary_env_steps`` has them
@@ -33,7 +34,7 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from wr2l_jax.adversary import evaluation_width, survey_passes
+from wr2l_jax.adversary import survey_passes
 from wr2l_jax.train.config import TrainConfig
 from wr2l_jax.train.trainer import Trainer, make_train
 
@@ -43,11 +44,11 @@ NOMINAL_IN_PHASE_ONE = frozenset({"wr2l"})
 
 
 def _phase_one_most(t: Trainer) -> int:
-    """WR²L's Phase I at its most: the survey's passes (the return at φ0 and the 2d + 1 probes, as
-    ``algorithms._wr2l`` lays them out, with ``starts``), then two passes per iteration, less the φ0 lane."""
+    """WR²L's Phase I at its most: the survey's passes of its own (the return at φ0 and the 2d + 1 probes, as
+    ``algorithms._wr2l`` lays them out, with ``starts``; none where the survey rides the first line search), then
+    two passes per iteration, less the φ0 lane."""
     cfg = t.config.wr2l
-    width = evaluation_width(cfg.grad_samples, cfg.num_step_sizes)
-    survey = survey_passes(2 * t.parameterization.size + 2, cfg.starts, width)
+    survey = survey_passes(2 * t.parameterization.size + 2, cfg)
     return (survey + 2 * cfg.adversary_iterations) * t.adversary_steps_per_evaluation - t.eval_env_steps
 
 

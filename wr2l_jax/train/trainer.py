@@ -302,7 +302,7 @@ class Trainer:
         """Phase I with the policy of ``state`` fixed, from the last worst case or φ0 (``WR2LConfig.start``), with
         ``WR2LConfig.starts`` candidate starts, bounded by the measured W or by its quadratic model alone
         (``WR2LConfig.constraint``); W is measured at each iterate either way (``AdversaryState.measured``).
-        ``survey``'s points are evaluated in Phase I's first batch (``AdversaryState.survey``)."""
+        ``survey``'s points are evaluated in Phase I's batches beside its own (``AdversaryState.survey``)."""
         cfg = self.config.wr2l
         adversary = cfg.adversary(state.epsilon)
         constrain = cfg.constraint == "measured"
