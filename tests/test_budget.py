@@ -147,6 +147,9 @@ def test_phase_ones_charge_grows_with_the_candidate_starts_by_whole_survey_passe
     # The survey now holds phi0, 3 probes, x and 4 candidates: 9 lanes, 2 passes of 5.
     assert charged_steps_per_outer(make_train(starts)) == (2 + 2 * 1) * 5 * 2 * 50 - EVALUATION
     assert charged_steps_per_outer(make_train(config)) == PHASE_ONE
+    # 8 gradient samples: 9 lanes a pass, the line search's 3 leave 6, and the survey's 4 ride its first pass.
+    riding = dataclasses.replace(config, wr2l=dataclasses.replace(config.wr2l, grad_samples=8))
+    assert charged_steps_per_outer(make_train(riding)) == (0 + 2 * 1) * 9 * 2 * 50 - EVALUATION
 
 
 def test_wr2l_train_set_to_the_total_budget_has_its_iterations_charged(tmp_path):
