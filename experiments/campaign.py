@@ -107,42 +107,43 @@ def _figure_stages(
     wr2l: tuple[str, ...] = (),
     budget: tuple[str, ...] = FIGURE_BUDGET,
     seeds: tuple[str, ...] = ("--seeds", "3"),
+    wide: bool = False,
 ) -> tuple[Stage, ...]:
     """One stage per algorithm of a figure (its seeds vmapped: one compile), all sharing ``{root}/<fig>``: each
     trains and evaluates its own group and rewrites the table and plot with every group complete so far.
     ``task`` names the figure's task as its script takes it; ``wr2l`` are extra arguments of the WR²L stage;
-    ``budget`` the ``--set`` arguments that fix every run's budget; ``seeds`` the arguments that choose them."""
+    ``budget`` the ``--set`` arguments that fix every run's budget; ``seeds`` the arguments that choose them.
+    ``wide``: every stage's table holds WR²L in both Phase I modes (``--starts 0 6``), and a stage
+    ``<fig>-wr2l-wide`` trains the multi-start group (the ``<fig>-wr2l`` stage trains both where neither is done)."""
     count = seeds[seeds.index("--seeds") + 1]
     baselines = [a for a in algos if a != "wr2l"]
-    return tuple(
-        Stage(
-            f"{fig}-{algo}",
-            (
-                (
-                    "python",
-                    f"experiments/{script}",
-                    "--preset",
-                    "paper",
-                    *task,
-                    *seeds,
-                    "--algos",
-                    algo,
-                    *(wr2l if algo == "wr2l" else ()),
-                    "--baselines",
-                    *baselines,
-                    *budget,
-                    "--runs",
-                    f"{{root}}/{fig}/runs",
-                    "--out",
-                    f"{{root}}/{fig}",
-                ),
-            ),
-            timeout_s=540,
-            what=f"{what}: {algo}, {count} seeds, and its evaluation; the table and plot gather every finished group",
-            shared=fig,
+    modes = ("--starts", "0", "6") if wide else ()
+
+    def stage(name: str, algo: str, doing: str) -> Stage:
+        command = (
+            "python",
+            f"experiments/{script}",
+            "--preset",
+            "paper",
+            *task,
+            *seeds,
+            "--algos",
+            algo,
+            *(wr2l if algo == "wr2l" else ()),
+            *modes,
+            "--baselines",
+            *baselines,
+            *budget,
+            "--runs",
+            f"{{root}}/{fig}/runs",
+            "--out",
+            f"{{root}}/{fig}",
         )
-        for algo in algos
-    )
+        what_now = f"{what}: {doing}, {count} seeds, and its evaluation; the table and plot gather every finished group"
+        return Stage(name, (command,), timeout_s=540, what=what_now, shared=fig)
+
+    wide_stage = (stage(f"{fig}-wr2l-wide", "wr2l", "wr2l with starts = 6 beside the paper's Phase I"),) if wide else ()
+    return (*(stage(f"{fig}-{algo}", algo, algo) for algo in algos), *wide_stage)
 
 
 STAGES: dict[str, Stage] = {
@@ -223,8 +224,12 @@ STAGES: dict[str, Stage] = {
             budget=(),
             seeds=("--seeds", "5", "--first-seed", "10"),
         ),
-        *_figure_stages("fig3", "fig3_torso_density.py", "hopper 1D (torso density)", ("wr2l", "ppo", "dr", "epopt")),
-        *_figure_stages("fig4", "fig4_heatmaps.py", "hopper 2D heat maps (two ε)", ("wr2l", "ppo", "dr", "epopt")),
+        *_figure_stages(
+            "fig3", "fig3_torso_density.py", "hopper 1D (torso density)", ("wr2l", "ppo", "dr", "epopt"), wide=True
+        ),
+        *_figure_stages(
+            "fig4", "fig4_heatmaps.py", "hopper 2D heat maps (two ε)", ("wr2l", "ppo", "dr", "epopt"), wide=True
+        ),
         *_figure_stages("fig5", "fig5_random_systems.py", "hopper, 1,000 random high-D systems", ("wr2l", "ppo", "dr")),
     )
 }
