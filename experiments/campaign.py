@@ -312,13 +312,17 @@ def _latest_step(checkpoints: str) -> str | None:
     return max(steps, key=int) if steps else None
 
 
+def _stage_folders(names: list[str]) -> list[str]:
+    """The folders under the root of the stages ``names``: each stage's own, then the one it shares, once each."""
+    return list(dict.fromkeys(f for n in names for f in (n, STAGES[n].shared if n in STAGES else None) if f))
+
+
 def checkpoint_folders(name: str, root: str) -> list[str]:
     """The folders of stage ``name`` (its own and the one it shares) that hold run checkpoints, relative to the
     repository: what a device call that resumes the stage on a fresh machine must carry (checkpoints are ignored
     by git, so they travel only when carried)."""
-    stage = STAGES[name]
     found = []
-    for folder in dict.fromkeys(f for f in (name, stage.shared) if f):
+    for folder in _stage_folders([name]):
         full = os.path.join(root, folder)
         if any(CHECKPOINTS in dirs for _, dirs, _ in os.walk(full)):
             found.append(os.path.relpath(full, os.path.dirname(root)))
@@ -329,7 +333,7 @@ def write_archive(path: str, root: str, names: list[str]) -> None:
     """The small result files of the stages ``names`` (and the directories they share), and of every
     ``checkpoints`` folder in them the latest step whole, in one ``.tar.gz`` with paths ``campaign/<stage>/...``."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    folders = list(dict.fromkeys(f for n in names for f in (n, STAGES[n].shared if n in STAGES else None) if f))
+    folders = _stage_folders(names)
     with tarfile.open(path, "w:gz") as tar:
 
         def add(full: str) -> None:

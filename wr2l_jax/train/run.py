@@ -170,12 +170,12 @@ def _open_runs(configs: list[TrainConfig], out_dirs: list[str], resume: bool) ->
             if not os.path.exists(path):
                 raise ValueError(f"--resume: no config.json in {run.path}; start the run without --resume")
             config = load_config(run.path)
-        elif run.checkpoints.latest_step() is not None and not os.path.exists(path):
-            raise ValueError(
-                f"{run.path} holds checkpoints but no config.json (were its checkpoints copied without the rest of"
-                " the run directory?); allowed: the whole run directory, to resume it, or none of it"
-            )
         elif run.checkpoints.latest_step() is not None:
+            if not os.path.exists(path):
+                raise ValueError(
+                    f"{run.path} holds checkpoints but no config.json (were its checkpoints copied without the rest"
+                    " of the run directory?); allowed: the whole run directory, to resume it, or none of it"
+                )
             raise ValueError(f"{run.path} already holds a run; pass --resume to continue it or choose another --out")
         else:
             with open(path, "w") as f:
