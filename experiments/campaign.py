@@ -11,13 +11,15 @@ next still runs) and writes into ``campaign/<stage>/``: its results, ``log.txt``
 is not done is run again by the next call. Stages compile into ``.xla_cache/`` of the repository (unless
 ``WR2L_COMPILE_CACHE`` is set), which a warm device machine keeps between calls: a stage cut during its compiles
 skips them when the next call on the same machine runs it again. ``--archive`` packs the small results of the
-stages run (JSON, Markdown, PNG, logs; no TensorBoard files) and every run's latest checkpoint into ONE
-``.tar.gz``, the form the device machine returns best; unpack it at the repository root (``tar xzf
-campaign.tar.gz``) and commit ``campaign/`` to carry the results (and which stages are done) into the next
+stages run (JSON, Markdown, PNG, logs; no TensorBoard files) and the latest checkpoint of every run this call
+trained into one ``.tar.gz``, split into ``.partNN`` files of at most 15 MiB where it is larger (the device
+returns no file over 16 MiB, and a result that does not come back is lost: a warm machine keeps only the files git
+ignores). Unpack it at the repository root (``python experiments/campaign.py --unpack $FILES/campaign.tar.gz``,
+whole or in parts) and commit ``campaign/`` to carry the results (and which stages are done) into the next
 session. The checkpoints stay out of git (``.gitignore``): a stage cut short on one machine continues on a fresh
 one (or a warm one) when the archive is unpacked here first (the run directories' ``config.json`` and metrics
-travel as untracked files) and the next device call carries the folders its checkpoints are in (printed at the
-end of the call, e.g. ``campaign/fig3``) and runs it with ``--resume``.
+travel as untracked files) and the next device call carries the run directories whose checkpoints the call wrote
+(printed at the end of the call) and runs it with ``--resume``.
 
 The stages and their budgets are in :data:`STAGES`; ``docs/benchmarks.md`` records what each one measured and the
 device discipline: ask the device's ``status`` first, one call per stage group, never retry in a loop.
@@ -30,9 +32,12 @@ import dataclasses
 import datetime
 import json
 import os
+import re
+import shutil
 import subprocess
 import sys
 import tarfile
+import tempfile
 import time
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -42,6 +47,10 @@ COMPILE_CACHE_DIR = os.path.join(REPO, ".xla_cache")
 KEEP_SUFFIXES = (".json", ".jsonl", ".md", ".png", ".csv", ".txt", ".npz")
 SKIP_DIRS = ("tb",)
 CHECKPOINTS = "checkpoints"
+# The device returns files of at most 16 MiB (device README, Limits): a larger archive is lost whole, and with it
+# every untracked result the call wrote (a warm machine keeps only ignored files). So an archive over this size
+# is written as numbered parts, each of which comes back.
+ARCHIVE_PART_BYTES = 15 * 2**20
 
 
 @dataclasses.dataclass(frozen=True)
@@ -317,39 +326,98 @@ def _stage_folders(names: list[str]) -> list[str]:
     return list(dict.fromkeys(f for n in names for f in (n, STAGES[n].shared if n in STAGES else None) if f))
 
 
-def checkpoint_folders(name: str, root: str) -> list[str]:
-    """The folders of stage ``name`` (its own and the one it shares) that hold run checkpoints, relative to the
-    repository: what a device call that resumes the stage on a fresh machine must carry (checkpoints are ignored
-    by git, so they travel only when carried)."""
+def _newest_mtime(folder: str) -> float:
+    return max((os.path.getmtime(os.path.join(d, f)) for d, _, files in os.walk(folder) for f in files), default=0.0)
+
+
+def written_checkpoints(root: str, names: list[str], since: float) -> list[str]:
+    """The latest checkpoint step folders (absolute paths) under the folders of the stages ``names`` that were
+    written at or after time ``since`` (``time.time()``): the checkpoints this call made. Older ones (another
+    group's finished runs, or what a warm machine kept from an earlier call) already came back with that call."""
     found = []
-    for folder in _stage_folders([name]):
-        full = os.path.join(root, folder)
-        if any(CHECKPOINTS in dirs for _, dirs, _ in os.walk(full)):
-            found.append(os.path.relpath(full, os.path.dirname(root)))
+    for name in _stage_folders(names):
+        for folder, dirs, _ in os.walk(os.path.join(root, name)):
+            if CHECKPOINTS in dirs:
+                latest = _latest_step(os.path.join(folder, CHECKPOINTS))
+                step = latest and os.path.join(folder, CHECKPOINTS, latest)
+                if step and _newest_mtime(step) >= since:
+                    found.append(step)
+            dirs[:] = [d for d in dirs if d not in SKIP_DIRS + (CHECKPOINTS,)]
     return found
 
 
-def write_archive(path: str, root: str, names: list[str]) -> None:
-    """The small result files of the stages ``names`` (and the directories they share), and of every
-    ``checkpoints`` folder in them the latest step whole, in one ``.tar.gz`` with paths ``campaign/<stage>/...``."""
+def carry_paths(name: str, root: str, since: float) -> list[str]:
+    """The run directories of stage ``name`` (relative to the repository) whose checkpoints this call wrote
+    (since ``since``): what a device call that resumes the stage on a fresh machine must carry (checkpoints are
+    ignored by git, so they travel only when carried). Only those: a shared folder also holds other groups'
+    finished runs, whose checkpoints would push the carry past its cap."""
+    base = os.path.dirname(root)
+    return [
+        os.path.relpath(os.path.dirname(os.path.dirname(s)), base) for s in written_checkpoints(root, [name], since)
+    ]
+
+
+def write_archive(path: str, root: str, names: list[str], since: float = 0.0) -> list[str]:
+    """The small result files of the stages ``names`` (and the directories they share), and the latest checkpoint
+    step written since ``since`` of every run in them, in one ``.tar.gz`` with paths ``campaign/<stage>/...``.
+    Over :data:`ARCHIVE_PART_BYTES` it is split into ``<path>.part00``, ``.part01``, … (``path`` itself removed);
+    :func:`unpack_archive` reads either. Returns the files written."""
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    folders = _stage_folders(names)
+    for stale in _archive_parts(path):
+        os.remove(stale)
     with tarfile.open(path, "w:gz") as tar:
 
         def add(full: str) -> None:
             tar.add(full, arcname=os.path.relpath(full, os.path.dirname(root)))
 
-        for name in folders:
+        for step in written_checkpoints(root, names, since):
+            add(step)
+        for name in _stage_folders(names):
             for folder, dirs, files in os.walk(os.path.join(root, name)):
-                if CHECKPOINTS in dirs:
-                    latest = _latest_step(os.path.join(folder, CHECKPOINTS))
-                    if latest is not None:
-                        add(os.path.join(folder, CHECKPOINTS, latest))
                 dirs[:] = [d for d in dirs if d not in SKIP_DIRS + (CHECKPOINTS,)]
                 for file in files:
                     if file.endswith(KEEP_SUFFIXES):
                         add(os.path.join(folder, file))
-    print(f"[campaign] wrote {path} ({os.path.getsize(path) / 1e6:.2f} MB)", flush=True)
+    size = os.path.getsize(path)
+    written = [path] if size <= ARCHIVE_PART_BYTES else _split(path)
+    print(f"[campaign] wrote {', '.join(written)} ({size / 1e6:.2f} MB)", flush=True)
+    return written
+
+
+def _archive_parts(path: str) -> list[str]:
+    folder, base = os.path.split(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        return []
+    return sorted(
+        os.path.join(folder, f) for f in os.listdir(folder) if re.fullmatch(re.escape(base) + r"\.part\d+", f)
+    )
+
+
+def _split(path: str) -> list[str]:
+    parts = []
+    with open(path, "rb") as whole:
+        while chunk := whole.read(ARCHIVE_PART_BYTES):
+            parts.append(f"{path}.part{len(parts):02d}")
+            with open(parts[-1], "wb") as part:
+                part.write(chunk)
+    os.remove(path)
+    return parts
+
+
+def unpack_archive(path: str, dest: str = REPO) -> None:
+    """Extract the archive ``path`` as :func:`write_archive` wrote it (whole, or its ``.partNN`` files beside it)
+    into ``dest`` (the repository root)."""
+    parts = [path] if os.path.isfile(path) else _archive_parts(path)
+    if not parts:
+        raise FileNotFoundError(f"no archive {path} and no {path}.partNN files beside it")
+    with tempfile.TemporaryFile() as whole:
+        for part in parts:
+            with open(part, "rb") as f:
+                shutil.copyfileobj(f, whole)
+        whole.seek(0)
+        with tarfile.open(fileobj=whole, mode="r:gz") as tar:
+            tar.extractall(dest, filter="data")
+    print(f"[campaign] unpacked {len(parts)} file(s) of {path} into {dest}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -365,7 +433,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--archive", default=None, help="write the stages' small results into this .tar.gz")
     parser.add_argument("--root", default=ROOT, help="where stage directories go (default campaign/)")
+    parser.add_argument(
+        "--unpack",
+        metavar="ARCHIVE",
+        default=None,
+        help="extract a device call's archive (whole, or its .partNN files) at the repository root, and stop",
+    )
     args = parser.parse_args(argv)
+    if args.unpack:
+        unpack_archive(args.unpack)
+        return 0
     unknown = [s for s in args.stages if s not in STAGES]
     if unknown:
         parser.error(f"unknown stage(s) {', '.join(unknown)}; allowed: {', '.join(STAGES)}")
@@ -375,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
             status = stage_status(s.name, args.root) or "not run"
             print(f"{s.name:{width}s} {status:8s} ≤{s.timeout_s:4.0f} s  {s.what}")
         return 0
-    device, t_start, ran = _device(), time.perf_counter(), []
+    device, t_start, started, ran = _device(), time.perf_counter(), time.time(), []
     print(f"[campaign] device: {device}", flush=True)
     for name in args.stages:
         if args.resume and stage_status(name, args.root) == "done":
@@ -388,12 +465,12 @@ def main(argv: list[str] | None = None) -> int:
         run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device)
         ran.append(name)
         if args.archive:  # after every stage, so a call cut off still returns what finished
-            write_archive(args.archive, args.root, ran)
+            write_archive(args.archive, args.root, ran, since=started)
     for name in ran:
-        if stage_status(name, args.root) != "done" and (folders := checkpoint_folders(name, args.root)):
+        if stage_status(name, args.root) != "done" and (folders := carry_paths(name, args.root, started)):
             print(
-                f"[campaign] {name} continues from its checkpoints: unpack the archive at the repository root, then"
-                f" run it with --resume, carrying {json.dumps(folders)}",
+                f"[campaign] {name} continues from its checkpoints: unpack the archive here (campaign.py --unpack"
+                f" ARCHIVE), then run it with --resume, carrying {json.dumps(folders)}",
                 flush=True,
             )
     return 0

@@ -5,6 +5,7 @@ import json
 import os
 import sys
 import tarfile
+import time
 
 import pytest
 
@@ -76,6 +77,10 @@ def test_archive_keeps_results_and_each_runs_latest_checkpoint(campaign, tmp_pat
         f"{base}/s/runs/r1/summary.json",
         f"{base}/s/stage.json",
     ]
+    # A checkpoint older than the call (a finished group's, or one a warm machine kept) is not packed again.
+    campaign.write_archive(str(path), str(tmp_path), ["s"], since=time.time() + 60)
+    with tarfile.open(path) as tar:
+        assert not [m.name for m in tar.getmembers() if "checkpoints" in m.name]
 
 
 def test_resume_skips_done_and_unknown_stage_errors(campaign, tmp_path, monkeypatch, capsys):
@@ -114,18 +119,47 @@ def test_an_archived_checkpoint_restores_on_a_fresh_machine(campaign, tmp_path):
     np.testing.assert_array_equal(state["x"], np.full(3, 2.0))
 
 
-def test_a_stage_cut_short_says_which_folders_the_next_call_carries(campaign, tmp_path, monkeypatch, capsys):
-    """Checkpoints are ignored by git: a stage that timed out names the folders holding them (its own and the one it
-    shares), so the next device call carries exactly those; a finished stage or one without checkpoints says nothing."""
+def test_a_stage_cut_short_says_which_run_directories_the_next_call_carries(campaign, tmp_path, monkeypatch, capsys):
+    """Checkpoints are ignored by git: a stage that timed out names the run directories whose checkpoints this call
+    wrote, so the next device call carries exactly those, not a shared folder's finished runs from earlier calls; a
+    finished stage or one without checkpoints says nothing."""
     root = tmp_path / "campaign"
-    checkpoints = root / "shared" / "runs" / "r1" / "checkpoints" / "3"
-    checkpoints.mkdir(parents=True)
-    cut = campaign.Stage("cut", (("python", "-c", "import time; time.sleep(30)"),), 1.0, "test", shared="shared")
+    old = root / "shared" / "runs" / "done-run" / "checkpoints" / "20"
+    old.mkdir(parents=True)
+    (old / "state.bin").write_bytes(b"0")
+    os.utime(old / "state.bin", (1.0, 1.0))  # written by an earlier call
+    step = str(root / "shared" / "runs" / "cut-run" / "checkpoints" / "3")
+    write = (
+        f"import os, time; os.makedirs({step!r}); open(os.path.join({step!r}, 's.bin'), 'w').write('x'); time.sleep(30)"
+    )
+    cut = campaign.Stage("cut", (("python", "-c", write),), 3.0, "test", shared="shared")
     monkeypatch.setitem(campaign.STAGES, "cut", cut)
     monkeypatch.setitem(campaign.STAGES, "quick", _stage(campaign, "quick", "pass"))
-    assert campaign.checkpoint_folders("cut", str(root)) == [os.path.join("campaign", "shared")]
-    assert campaign.checkpoint_folders("quick", str(root)) == []
     assert campaign.main(["quick", "cut", "--root", str(root)]) == 0
     out = capsys.readouterr().out
-    assert "cut continues from its checkpoints" in out and '["campaign/shared"]' in out
-    assert "quick continues" not in out
+    assert "cut continues from its checkpoints" in out
+    assert json.dumps([os.path.join("campaign", "shared", "runs", "cut-run")]) in out
+    assert "quick continues" not in out and "done-run" not in out
+
+
+def test_a_large_archive_comes_back_in_parts_that_unpack_whole(campaign, tmp_path, monkeypatch):
+    """Over the part size the archive is numbered parts (none of them over it), the whole file removed; unpacking
+    the parts gives every file back; a smaller archive written later to the same path replaces the stale parts."""
+    stage = tmp_path / "root" / "s"
+    stage.mkdir(parents=True)
+    payload = os.urandom(5000)  # random: gzip cannot shrink it under the part size
+    (stage / "big.npz").write_bytes(payload)
+    (stage / "stage.json").write_text("{}")
+    monkeypatch.setattr(campaign, "ARCHIVE_PART_BYTES", 2000)
+    path = tmp_path / "out" / "c.tar.gz"
+    parts = campaign.write_archive(str(path), str(tmp_path / "root"), ["s"])
+    assert len(parts) == 3 and not path.exists()
+    assert [os.path.basename(p) for p in parts] == ["c.tar.gz.part00", "c.tar.gz.part01", "c.tar.gz.part02"]
+    assert all(os.path.getsize(p) <= 2000 for p in parts)
+    campaign.unpack_archive(str(path), str(tmp_path / "here"))
+    assert (tmp_path / "here" / "root" / "s" / "big.npz").read_bytes() == payload
+    (stage / "big.npz").unlink()
+    assert campaign.write_archive(str(path), str(tmp_path / "root"), ["s"]) == [str(path)]
+    assert sorted(os.listdir(tmp_path / "out")) == ["c.tar.gz"]
+    with pytest.raises(FileNotFoundError, match="no archive"):
+        campaign.unpack_archive(str(tmp_path / "nowhere.tar.gz"), str(tmp_path / "here"))
