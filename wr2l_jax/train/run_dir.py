@@ -20,6 +20,20 @@ def leaves_to_save(state: Any) -> dict[str, Any]:
     return {f"leaf_{i:05d}": leaf for i, leaf in enumerate(jax.tree.leaves(state)) if math.prod(np.shape(leaf))}
 
 
+def _placed_here(leaves: dict[str, Any]) -> dict[str, Any]:
+    """``leaves`` (arrays or ``ShapeDtypeStruct``s) with a sharding on this process's default device where they
+    have none: orbax otherwise restores each array onto the devices it was saved from, which a checkpoint written
+    on a GPU names and a CPU-only machine does not have ("Topology mismatch")."""
+    device = jax.sharding.SingleDeviceSharding(jax.devices()[0])
+
+    def placed(leaf):
+        if getattr(leaf, "sharding", None) is not None:
+            return leaf
+        return jax.ShapeDtypeStruct(np.shape(leaf), leaf.dtype, sharding=device)
+
+    return {name: placed(leaf) for name, leaf in leaves.items()}
+
+
 def _restore_leaves(template: Any, saved: dict[str, Any]) -> Any:
     """``template`` with its non-empty leaves taken from ``saved`` (same configuration, so the same positions);
     empty leaves are made from the template's shape and dtype."""
@@ -46,7 +60,7 @@ def restore_checkpoint(path: str, template: Any, step: int | None = None) -> Any
         raise ValueError(
             f"{path} has no checkpoint yet; allowed: a run directory whose init finished (it saves outer iteration 0)"
         )
-    leaves = leaves_to_save(template)
+    leaves = _placed_here(leaves_to_save(template))
     try:
         saved = manager.restore(step, args=ocp.args.StandardRestore(leaves))
     except ValueError as err:
