@@ -264,12 +264,28 @@ def _device() -> str:
         return "cpu"
 
 
-def stage_status(name: str, root: str = ROOT) -> str | None:
+def stage_record(name: str, root: str = ROOT) -> dict:
+    """Stage ``name``'s ``stage.json`` (empty where it never ran)."""
     path = os.path.join(root, name, "stage.json")
     if not os.path.exists(path):
-        return None
+        return {}
     with open(path) as f:
-        return json.load(f).get("status")
+        return json.load(f)
+
+
+def stage_status(name: str, root: str = ROOT) -> str | None:
+    return stage_record(name, root).get("status")
+
+
+def record_carry(name: str, root: str, carry: list[str]) -> None:
+    """Write into stage ``name``'s ``stage.json`` the run directories a later call must carry to resume it (the
+    record travels in the archive, so ``--list`` shows them to whoever runs the stage next); none: no entry."""
+    record = stage_record(name, root)
+    record.pop("carry", None)
+    if carry:
+        record["carry"] = carry
+    with open(os.path.join(root, name, "stage.json"), "w") as f:
+        json.dump(record, f, indent=2)
 
 
 def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
@@ -450,7 +466,9 @@ def main(argv: list[str] | None = None) -> int:
         width = max(map(len, STAGES))
         for s in STAGES.values():
             status = stage_status(s.name, args.root) or "not run"
-            print(f"{s.name:{width}s} {status:8s} ≤{s.timeout_s:4.0f} s  {s.what}")
+            carry = stage_record(s.name, args.root).get("carry")
+            resume = f"  [resume carrying {json.dumps(carry)}]" if carry else ""
+            print(f"{s.name:{width}s} {status:8s} ≤{s.timeout_s:4.0f} s  {s.what}{resume}")
         return 0
     device, t_start, started, ran = _device(), time.perf_counter(), time.time(), []
     print(f"[campaign] device: {device}", flush=True)
@@ -462,12 +480,14 @@ def main(argv: list[str] | None = None) -> int:
         if left < 30:
             print(f"[campaign] {name}: not started, {left:.0f} s left of the deadline", flush=True)
             break
-        run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device)
+        record = run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device)
         ran.append(name)
+        if record["status"] != "done":
+            record_carry(name, args.root, carry_paths(name, args.root, started))
         if args.archive:  # after every stage, so a call cut off still returns what finished
             write_archive(args.archive, args.root, ran, since=started)
     for name in ran:
-        if stage_status(name, args.root) != "done" and (folders := carry_paths(name, args.root, started)):
+        if folders := stage_record(name, args.root).get("carry"):
             print(
                 f"[campaign] {name} continues from its checkpoints: unpack the archive here (campaign.py --unpack"
                 f" ARCHIVE), then run it with --resume, carrying {json.dumps(folders)}",

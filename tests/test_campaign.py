@@ -140,6 +140,12 @@ def test_a_stage_cut_short_says_which_run_directories_the_next_call_carries(camp
     assert "cut continues from its checkpoints" in out
     assert json.dumps([os.path.join("campaign", "shared", "runs", "cut-run")]) in out
     assert "quick continues" not in out and "done-run" not in out
+    # The record travels in the archive: whoever lists the stages next sees what to carry.
+    assert campaign.stage_record("cut", str(root))["carry"] == [os.path.join("campaign", "shared", "runs", "cut-run")]
+    assert "carry" not in campaign.stage_record("quick", str(root))
+    assert campaign.main(["--list", "--root", str(root)]) == 0
+    listed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("cut ")]
+    assert listed and "resume carrying" in listed[0] and "cut-run" in listed[0]
 
 
 def test_a_large_archive_comes_back_in_parts_that_unpack_whole(campaign, tmp_path, monkeypatch):
