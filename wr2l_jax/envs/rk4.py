@@ -46,20 +46,23 @@ def rolled_rk4_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
     dtype = data.qvel.dtype
     tableau = tuple(jnp.asarray(column, dtype) for column in (_A, _B, _C))
 
-    def stage(carry, abc):
-        vel_sum, acc_sum, k_vel, k_acc, d = carry
-        a, b, c = abc
+    def stage(carry, ac):
+        k_vel, k_acc, d = carry
+        a, c = ac
         d = d.replace(
             qpos=data.qpos + dt * (a * k_vel),
             qvel=data.qvel + (a * k_acc) * dt,
             time=data.time + c * dt,
         )
         d = mjx.forward(model, d)
-        return (vel_sum + b * d.qvel, acc_sum + b * d.qacc, d.qvel, d.qacc, d), None
+        return (d.qvel, d.qacc, d), (d.qvel, d.qacc)
 
-    zero = jnp.zeros_like(data.qvel)
-    start = (zero, zero, data.qvel, data.qacc, data)
-    (vel_sum, acc_sum, _, _, last), _ = jax.lax.scan(stage, start, tableau)
+    # The stages' velocities and accelerations leave the loop as its outputs and are weighted after it, rather
+    # than summed in its carry from zeros: under vmap a zero carry starts unbatched, so JAX batched the loop's
+    # body (all of forward) twice to find the carry's batching; the sums are the same, term for term.
+    a, b, c = tableau
+    (_, _, last), (k_vels, k_accs) = jax.lax.scan(stage, (data.qvel, data.qacc, data), (a, c))
+    vel_sum, acc_sum = _weighted(b, k_vels), _weighted(b, k_accs)
     return last.replace(
         qpos=data.qpos + dt * vel_sum,
         qvel=data.qvel + acc_sum * dt,
@@ -67,3 +70,11 @@ def rolled_rk4_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
         time=data.time + dt,
         qacc_warmstart=last.qacc,
     )
+
+
+def _weighted(weights: jax.Array, ks: jax.Array) -> jax.Array:
+    """``Σᵢ weights[i]·ks[i]`` over the ``[4]`` stages of ``ks`` ``[4, ...]``, added in stage order as MuJoCo does."""
+    total = weights[0] * ks[0]
+    for i in range(1, ks.shape[0]):
+        total = total + weights[i] * ks[i]
+    return total
