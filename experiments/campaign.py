@@ -277,19 +277,11 @@ def stage_status(name: str, root: str = ROOT) -> str | None:
     return stage_record(name, root).get("status")
 
 
-def record_carry(name: str, root: str, carry: list[str]) -> None:
-    """Write into stage ``name``'s ``stage.json`` the run directories a later call must carry to resume it (the
-    record travels in the archive, so ``--list`` shows them to whoever runs the stage next); none: no entry."""
-    record = stage_record(name, root)
-    record.pop("carry", None)
-    if carry:
-        record["carry"] = carry
-    with open(os.path.join(root, name, "stage.json"), "w") as f:
-        json.dump(record, f, indent=2)
-
-
-def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
-    """Run ``stage``'s commands in order within ``limit_s`` seconds; write and return its ``stage.json``."""
+def run_stage(stage: Stage, root: str, limit_s: float, device: str, since: float | None = None) -> dict:
+    """Run ``stage``'s commands in order within ``limit_s`` seconds; write and return its ``stage.json``. With
+    ``since`` (the call's start, ``time.time()``), a stage cut short records under ``carry`` the run directories a
+    later call must carry to resume it (:func:`carry_paths`): the record travels in the archive, so ``--list``
+    shows them to whoever runs the stage next."""
     out = os.path.join(root, stage.name)
     os.makedirs(out, exist_ok=True)
     record = {
@@ -325,6 +317,8 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str) -> dict:
                 record["status"] = "timeout" if code is None else "failed"
                 break
     record["wall_s"] = round(time.perf_counter() - t_stage, 1)
+    if since is not None and record["status"] != "done" and (carry := carry_paths(stage.name, root, since)):
+        record["carry"] = carry
     with open(os.path.join(out, "stage.json"), "w") as f:
         json.dump(record, f, indent=2)
     print(f"[campaign] {stage.name}: {record['status']} in {record['wall_s']:.0f} s", flush=True)
@@ -346,19 +340,26 @@ def _newest_mtime(folder: str) -> float:
     return max((os.path.getmtime(os.path.join(d, f)) for d, _, files in os.walk(folder) for f in files), default=0.0)
 
 
+def _walk_results(root: str, names: list[str]):
+    """``os.walk`` over the folders of the stages ``names``, into neither TensorBoard nor checkpoint folders:
+    ``(folder, whether it holds a checkpoints folder, its files)``."""
+    for name in _stage_folders(names):
+        for folder, dirs, files in os.walk(os.path.join(root, name)):
+            holds = CHECKPOINTS in dirs
+            dirs[:] = [d for d in dirs if d not in SKIP_DIRS + (CHECKPOINTS,)]
+            yield folder, holds, files
+
+
 def written_checkpoints(root: str, names: list[str], since: float) -> list[str]:
     """The latest checkpoint step folders (absolute paths) under the folders of the stages ``names`` that were
     written at or after time ``since`` (``time.time()``): the checkpoints this call made. Older ones (another
     group's finished runs, or what a warm machine kept from an earlier call) already came back with that call."""
     found = []
-    for name in _stage_folders(names):
-        for folder, dirs, _ in os.walk(os.path.join(root, name)):
-            if CHECKPOINTS in dirs:
-                latest = _latest_step(os.path.join(folder, CHECKPOINTS))
-                step = latest and os.path.join(folder, CHECKPOINTS, latest)
-                if step and _newest_mtime(step) >= since:
-                    found.append(step)
-            dirs[:] = [d for d in dirs if d not in SKIP_DIRS + (CHECKPOINTS,)]
+    for folder, holds, _ in _walk_results(root, names):
+        latest = _latest_step(os.path.join(folder, CHECKPOINTS)) if holds else None
+        step = latest and os.path.join(folder, CHECKPOINTS, latest)
+        if step and _newest_mtime(step) >= since:
+            found.append(step)
     return found
 
 
@@ -388,12 +389,10 @@ def write_archive(path: str, root: str, names: list[str], since: float = 0.0) ->
 
         for step in written_checkpoints(root, names, since):
             add(step)
-        for name in _stage_folders(names):
-            for folder, dirs, files in os.walk(os.path.join(root, name)):
-                dirs[:] = [d for d in dirs if d not in SKIP_DIRS + (CHECKPOINTS,)]
-                for file in files:
-                    if file.endswith(KEEP_SUFFIXES):
-                        add(os.path.join(folder, file))
+        for folder, _, files in _walk_results(root, names):
+            for file in files:
+                if file.endswith(KEEP_SUFFIXES):
+                    add(os.path.join(folder, file))
     size = os.path.getsize(path)
     written = [path] if size <= ARCHIVE_PART_BYTES else _split(path)
     print(f"[campaign] wrote {', '.join(written)} ({size / 1e6:.2f} MB)", flush=True)
@@ -480,10 +479,8 @@ def main(argv: list[str] | None = None) -> int:
         if left < 30:
             print(f"[campaign] {name}: not started, {left:.0f} s left of the deadline", flush=True)
             break
-        record = run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device)
+        run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device, since=started)
         ran.append(name)
-        if record["status"] != "done":
-            record_carry(name, args.root, carry_paths(name, args.root, started))
         if args.archive:  # after every stage, so a call cut off still returns what finished
             write_archive(args.archive, args.root, ran, since=started)
     for name in ran:
