@@ -19,7 +19,9 @@ whole or in parts) and commit ``campaign/`` to carry the results (and which stag
 session. The checkpoints stay out of git (``.gitignore``): a stage cut short on one machine continues on a fresh
 one (or a warm one) when the archive is unpacked here first (the run directories' ``config.json`` and metrics
 travel as untracked files) and the next device call carries the run directories whose checkpoints the call wrote
-(printed at the end of the call) and runs it with ``--resume``.
+(printed at the end of the call) and runs it with ``--resume``. A later session starts from a fresh clone, which
+has no ignored files: to continue a cut stage there, commit its latest checkpoints with ``git add -f`` (the
+command is printed with the carry list; a few MB a run) and remove them once the stage is done.
 
 The stages and their budgets are in :data:`STAGES`; ``docs/benchmarks.md`` records what each one measured and the
 device discipline: ask the device's ``status`` first, one call per stage group, never retry in a loop.
@@ -487,7 +489,8 @@ def main(argv: list[str] | None = None) -> int:
         if folders := stage_record(name, args.root).get("carry"):
             print(
                 f"[campaign] {name} continues from its checkpoints: unpack the archive here (campaign.py --unpack"
-                f" ARCHIVE), then run it with --resume, carrying {json.dumps(folders)}",
+                f" ARCHIVE), then run it with --resume, carrying {json.dumps(folders)}; for a later session, commit"
+                f" them: git add -f {' '.join(os.path.join(f, CHECKPOINTS) for f in folders)}",
                 flush=True,
             )
     return 0

@@ -139,6 +139,8 @@ def test_a_stage_cut_short_says_which_run_directories_the_next_call_carries(camp
     out = capsys.readouterr().out
     assert "cut continues from its checkpoints" in out
     assert json.dumps([os.path.join("campaign", "shared", "runs", "cut-run")]) in out
+    # A later session's fresh clone has no ignored files: the message says how to commit the checkpoints.
+    assert f"git add -f {os.path.join('campaign', 'shared', 'runs', 'cut-run', 'checkpoints')}" in out
     assert "quick continues" not in out and "done-run" not in out
     # The record travels in the archive: whoever lists the stages next sees what to carry.
     assert campaign.stage_record("cut", str(root))["carry"] == [os.path.join("campaign", "shared", "runs", "cut-run")]
