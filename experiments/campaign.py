@@ -242,6 +242,35 @@ STAGES: dict[str, Stage] = {
             "fig4", "fig4_heatmaps.py", "hopper 2D heat maps (two ε)", ("wr2l", "ppo", "dr", "epopt"), wide=True
         ),
         *_figure_stages("fig5", "fig5_random_systems.py", "hopper, 1,000 random high-D systems", ("wr2l", "ppo", "dr")),
+        # The other tasks of each figure, after hopper's: WR²L and its closest baselines first (GPU time is scarce).
+        *_figure_stages(
+            "fig3-walker2d",
+            "fig3_torso_density.py",
+            "walker2d 1D (torso density)",
+            ("wr2l", "ppo", "dr"),
+            task=("--envs", "walker2d"),
+        ),
+        *_figure_stages(
+            "fig4-walker2d",
+            "fig4_heatmaps.py",
+            "walker2d 2D heat maps (two ε)",
+            ("wr2l", "ppo"),
+            task=("--envs", "walker2d"),
+        ),
+        *_figure_stages(
+            "fig4-halfcheetah",
+            "fig4_heatmaps.py",
+            "halfcheetah 2D heat maps (two ε)",
+            ("wr2l", "ppo"),
+            task=("--envs", "halfcheetah"),
+        ),
+        *_figure_stages(
+            "fig5-halfcheetah",
+            "fig5_random_systems.py",
+            "halfcheetah, 1,000 random high-D systems",
+            ("wr2l", "ppo", "dr"),
+            task=("--envs", "halfcheetah"),
+        ),
     )
 }
 
