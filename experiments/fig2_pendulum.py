@@ -13,6 +13,7 @@ the fast stand-in and the smoke default. Both train on the ``1d`` set (pole leng
 
 from __future__ import annotations
 
+import argparse
 import os
 
 from common import parser, setup
@@ -30,7 +31,8 @@ from wr2l_jax.evaluation.figures import (
 from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 
 
-def main() -> None:
+def arguments() -> argparse.ArgumentParser:
+    """The command line (``tests/test_campaign.py`` parses every campaign stage's with it)."""
     p = parser(__doc__, smoke_seeds=2)
     p.add_argument(
         "--env",
@@ -45,7 +47,11 @@ def main() -> None:
         default=None,
         help="ε of WR²L, one group each, all trained as one vmapped program (default: the preset's)",
     )
-    args = p.parse_args()
+    return p
+
+
+def main() -> None:
+    args = arguments().parse_args()
     s = setup(args, smoke_seeds=2)
     env = args.env or ("inverted_pendulum" if s.preset == "paper" else "cartpole")
     wr2l = wr2l_groups(s, env, "1d", args.epsilons or [None])

@@ -10,6 +10,7 @@ trained at 3000) is not reproduced here.
 
 from __future__ import annotations
 
+import argparse
 import os
 
 from common import parser, setup
@@ -28,10 +29,15 @@ from wr2l_jax.evaluation.systems import Sweep, sweep_systems
 ENVS = ("hopper", "walker2d")
 
 
-def main() -> None:
+def arguments() -> argparse.ArgumentParser:
+    """The command line (``tests/test_campaign.py`` parses every campaign stage's with it)."""
     p = parser(__doc__)
     p.add_argument("--envs", nargs="+", choices=ENVS, default=None, help="default both for paper, hopper for smoke")
-    args = p.parse_args()
+    return p
+
+
+def main() -> None:
+    args = arguments().parse_args()
     s = setup(args)
     envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
     sweep = Sweep("torso.density", 500.0, 3000.0, s.size.points)

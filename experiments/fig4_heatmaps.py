@@ -13,6 +13,7 @@ from 0.25× to 1.75× its φ0.
 
 from __future__ import annotations
 
+import argparse
 import os
 
 from common import parser, setup
@@ -46,7 +47,8 @@ def _systems(points: int):
     return build
 
 
-def main() -> None:
+def arguments() -> argparse.ArgumentParser:
+    """The command line (``tests/test_campaign.py`` parses every campaign stage's with it)."""
     p = parser(__doc__)
     p.add_argument(
         "--envs",
@@ -62,7 +64,11 @@ def main() -> None:
         default=None,
         help="ε of WR²L for every task (default: the paper's per task; smoke: its first)",
     )
-    args = p.parse_args()
+    return p
+
+
+def main() -> None:
+    args = arguments().parse_args()
     s = setup(args)
     envs = args.envs or (tuple(PAPER_EPSILONS) if s.preset == "paper" else ("hopper",))
     sections, traced, every = [], {}, {}

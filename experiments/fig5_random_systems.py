@@ -13,6 +13,7 @@ does not give its distribution). A histogram per algorithm of the systems' mean 
 
 from __future__ import annotations
 
+import argparse
 import os
 
 from common import parser, setup
@@ -32,7 +33,8 @@ ENVS = ("hopper", "halfcheetah")
 TRAIN_SETS = ("2d", "high")
 
 
-def main() -> None:
+def arguments() -> argparse.ArgumentParser:
+    """The command line (``tests/test_campaign.py`` parses every campaign stage's with it)."""
     p = parser(__doc__)
     p.add_argument("--envs", nargs="+", choices=ENVS, default=None, help="default both for paper, hopper for smoke")
     p.add_argument("--scale", type=float, default=0.5, help="relative half-width of the random systems")
@@ -47,7 +49,11 @@ def main() -> None:
         default=TRAIN_SETS,
         help="the sets WR²L trains on (default both): one per process lets two cores train them side by side",
     )
-    args = p.parse_args()
+    return p
+
+
+def main() -> None:
+    args = arguments().parse_args()
     s = setup(args)
     envs = args.envs or (ENVS if s.preset == "paper" else ENVS[:1])
     num = s.size.random if args.systems is None else args.systems

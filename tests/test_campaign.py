@@ -171,3 +171,22 @@ def test_a_large_archive_comes_back_in_parts_that_unpack_whole(campaign, tmp_pat
     assert sorted(os.listdir(tmp_path / "out")) == ["c.tar.gz"]
     with pytest.raises(FileNotFoundError, match="no archive"):
         campaign.unpack_archive(str(tmp_path / "nowhere.tar.gz"), str(tmp_path / "here"))
+
+
+def test_every_figure_stage_parses_with_its_scripts_command_line(campaign, tmp_path, monkeypatch):
+    """A stage whose command its script rejects would cost a scarce device call to find out: each figure stage's
+    arguments are parsed by that script's own ``arguments()`` here (choices of tasks, algorithms, baselines)."""
+    monkeypatch.syspath_prepend(os.path.join(REPO, "experiments"))
+    figure_stages = [s for s in campaign.STAGES.values() if s.commands[0][1].startswith("experiments/fig")]
+    assert {s.shared for s in figure_stages} >= {"fig3", "fig3-walker2d", "fig4-halfcheetah", "fig5-halfcheetah"}
+    scripts = {}
+    for stage in figure_stages:
+        command = campaign._resolve(stage.commands[0], str(tmp_path / "out"), str(tmp_path / "root"))
+        script = command[1]
+        if script not in scripts:
+            spec = importlib.util.spec_from_file_location(os.path.basename(script)[:-3], script)
+            scripts[script] = importlib.util.module_from_spec(spec)
+            spec.loader.exec_module(scripts[script])
+        args = scripts[script].arguments().parse_args(command[2:])
+        algo = stage.name.removeprefix(f"{stage.shared}-").removesuffix("-wide")
+        assert args.preset == "paper" and args.algos == [algo], stage.name
