@@ -182,7 +182,7 @@ def test_every_figure_stage_parses_with_its_scripts_command_line(campaign, tmp_p
     scripts = {}
     for stage in figure_stages:
         command = campaign._resolve(stage.commands[0], str(tmp_path / "out"), str(tmp_path / "root"))
-        script = command[1]
+        script = os.path.join(REPO, command[1])  # the stage's path is the repository's, not pytest's directory
         if script not in scripts:
             spec = importlib.util.spec_from_file_location(os.path.basename(script)[:-3], script)
             scripts[script] = importlib.util.module_from_spec(spec)
