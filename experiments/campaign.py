@@ -475,7 +475,10 @@ def main(argv: list[str] | None = None) -> int:
         "--deadline-s",
         type=float,
         default=540.0,
-        help="wall-clock for all stages of this call together (default 540: a 9-minute call)",
+        help=(
+            "wall-clock for all stages of this call together (default 540: a 9-minute call); each stage also stops"
+            " at its own limit (--list shows it), which a longer deadline does not lift"
+        ),
     )
     parser.add_argument("--archive", default=None, help="write the stages' small results into this .tar.gz")
     parser.add_argument("--root", default=ROOT, help="where stage directories go (default campaign/)")
@@ -510,7 +513,13 @@ def main(argv: list[str] | None = None) -> int:
         if left < 30:
             print(f"[campaign] {name}: not started, {left:.0f} s left of the deadline", flush=True)
             break
-        run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device, since=started)
+        stage = STAGES[name]
+        # The stage's own limit is sized for one device call; a longer --deadline-s does not lift it, so say which.
+        bound = "its own limit" if stage.timeout_s <= left else "what the deadline leaves"
+        limit = min(stage.timeout_s, left)
+        log = os.path.join(args.root, name, "log.txt")
+        print(f"[campaign] {name}: running, for at most {limit:.0f} s ({bound}); log: {log}", flush=True)
+        run_stage(stage, args.root, limit, device, since=started)
         ran.append(name)
         if args.archive:  # after every stage, so a call cut off still returns what finished
             write_archive(args.archive, args.root, ran, since=started)

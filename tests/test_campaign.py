@@ -150,6 +150,19 @@ def test_a_stage_cut_short_says_which_run_directories_the_next_call_carries(camp
     assert listed and "resume carrying" in listed[0] and "cut-run" in listed[0]
 
 
+def test_each_stage_says_at_its_start_how_long_it_may_run_and_what_bounds_it(campaign, tmp_path, monkeypatch, capsys):
+    """A stage runs for at most its own limit, which a longer ``--deadline-s`` does not lift (a CPU run with a long
+    deadline was cut at 540 s, unannounced): the start line names the bound and where the log is."""
+    root = str(tmp_path / "campaign")
+    monkeypatch.setitem(campaign.STAGES, "quick", _stage(campaign, "quick", "pass"))
+    assert campaign.main(["quick", "--root", root, "--deadline-s", "5400"]) == 0
+    limit = campaign.STAGES["quick"].timeout_s
+    started = f"quick: running, for at most {limit:.0f} s (its own limit); log: {root}/quick/log.txt"
+    assert started in capsys.readouterr().out
+    assert campaign.main(["quick", "--root", root, "--deadline-s", "40"]) == 0
+    assert "quick: running, for at most 40 s (what the deadline leaves)" in capsys.readouterr().out
+
+
 def test_a_large_archive_comes_back_in_parts_that_unpack_whole(campaign, tmp_path, monkeypatch):
     """Over the part size the archive is numbered parts (none of them over it), the whole file removed; unpacking
     the parts gives every file back; a smaller archive written later to the same path replaces the stale parts."""
