@@ -323,12 +323,16 @@ def run_stage(stage: Stage, root: str, limit_s: float, device: str, since: float
         "status": "done",
         "limit_s": limit_s,
     }
+    # The stage's own limit is sized for one device call; a longer --deadline-s does not lift it, so say which.
+    bound = "its own limit" if limit_s >= stage.timeout_s else "what the deadline leaves"
+    log_path = os.path.join(out, "log.txt")
+    print(f"[campaign] {stage.name}: running, for at most {limit_s:.0f} s ({bound}); log: {log_path}", flush=True)
     t_stage = time.perf_counter()
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "JAX_DEFAULT_MATMUL_PRECISION": "highest"}
     # In the repository (ignored by git) rather than the home directory: a warm device machine keeps the ignored
     # files of the working tree between calls, so a stage cut during its compiles finds them on the next call.
     env.setdefault(COMPILE_CACHE_ENV, COMPILE_CACHE_DIR)
-    with open(os.path.join(out, "log.txt"), "a") as log:
+    with open(log_path, "a") as log:
         for command in stage.commands:
             words = _resolve(command, out, root)
             left = limit_s - (time.perf_counter() - t_stage)
@@ -513,13 +517,7 @@ def main(argv: list[str] | None = None) -> int:
         if left < 30:
             print(f"[campaign] {name}: not started, {left:.0f} s left of the deadline", flush=True)
             break
-        stage = STAGES[name]
-        # The stage's own limit is sized for one device call; a longer --deadline-s does not lift it, so say which.
-        bound = "its own limit" if stage.timeout_s <= left else "what the deadline leaves"
-        limit = min(stage.timeout_s, left)
-        log = os.path.join(args.root, name, "log.txt")
-        print(f"[campaign] {name}: running, for at most {limit:.0f} s ({bound}); log: {log}", flush=True)
-        run_stage(stage, args.root, limit, device, since=started)
+        run_stage(STAGES[name], args.root, min(STAGES[name].timeout_s, left), device, since=started)
         ran.append(name)
         if args.archive:  # after every stage, so a call cut off still returns what finished
             write_archive(args.archive, args.root, ran, since=started)
