@@ -6,9 +6,12 @@ that is removed when the run ends: a program that several tests compile is compi
 an earlier run compiled.
 """
 
+import gc
 import os
 import shutil
 import tempfile
+
+import pytest
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("JAX_DEFAULT_MATMUL_PRECISION", "highest")
@@ -54,3 +57,16 @@ compile_cache.enable()
 def pytest_unconfigure(config):
     if os.environ.get("WR2L_TEST_CACHE_OWNER") == str(os.getpid()):
         shutil.rmtree(os.environ["WR2L_COMPILE_CACHE"], ignore_errors=True)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _freeze_what_earlier_modules_left():
+    """Moves every object alive between test modules out of the cyclic garbage collector's reach (``gc.freeze``).
+
+    A worker accumulates ~1.4M tracked objects over the suite (imports, compiled programs, module caches), and every
+    full collection walks all of them: measured in one pass of `make test`'s second pass, 68 s of the two workers'
+    time went to collections, 35 s with this (docs/benchmarks.md). What a test module leaves behind is still freed
+    by reference counting; only reference cycles alive at the freeze are kept to the end of the process."""
+    gc.collect()
+    gc.freeze()
+    yield
