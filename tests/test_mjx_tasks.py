@@ -196,16 +196,23 @@ def test_vmap_over_phi_equals_separate_calls(tasks):
     param = task.parameters("high")
     rng = np.random.default_rng(0)
     phis = jnp.asarray(np.stack([_random_values(param, rng) for _ in range(8)]))
-    models, axes = param.batch(task.base_model, phis)
     state0 = reset_to(task.base_model, jnp.asarray(task.mj_model.qpos0), jnp.zeros(task.mj_model.nv))
     actions = jnp.asarray(_actions(task, 8, seed=1))
 
     def run(model, action):
         return jax.lax.fori_loop(0, 5, lambda _, s: task.step(model, s, action), state0)
 
-    batched = jax.jit(jax.vmap(run, in_axes=(axes, 0)))(models, actions)
+    # The models are built inside the programs, as a run builds them: run eagerly, `batch` and `apply` dispatched
+    # one small op at a time for 14 of the test's 26 s.
+    @jax.jit
+    def batched_run(phis, actions):
+        models, axes = param.batch(task.base_model, phis)
+        return jax.vmap(run, in_axes=(axes, 0))(models, actions)
+
+    batched = batched_run(phis, actions)
+    apply = jax.jit(param.apply)
     for i in range(8):
-        single = param.apply(task.base_model, phis[i])
+        single = apply(task.base_model, phis[i])
         s = state0
         for _ in range(5):
             s = step(single, s, actions[i])
