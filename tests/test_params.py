@@ -149,7 +149,7 @@ def test_hopper_stays_finite_at_the_lowest_ground_friction(hopper):
     """MJX in float32 turned NaN within 200 random steps at ground friction <= 1e-3 (C MuJoCo stayed finite down to
     1e-6): the parameter's lower bound keeps every admissible friction simulable."""
     param = hopper.parameters(["ground.friction"])
-    model = param.apply(hopper.base_model, param.low)
+    model = jax.jit(param.apply)(hopper.base_model, param.low)  # 1.8 s; eagerly, one op at a time, 7.6-8.2 s
     step = jax.jit(hopper.step)
     state = hopper.reset(model, jax.random.PRNGKey(0))
     actions = np.random.default_rng(7).uniform(-1.0, 1.0, size=(200, hopper.action_size)).astype(np.float32)
