@@ -149,7 +149,7 @@ def test_derived_constants_match_mj_setconst(tasks, name):
     spec = task.param_spec
     param = task.parameters([n for n in spec.names if not n.endswith(".mass")])
     phi = _random_values(param, np.random.default_rng(11))
-    model = param.apply(task.base_model, jnp.asarray(phi))
+    model = jax.jit(param.apply)(task.base_model, jnp.asarray(phi))  # eagerly, op by op: 3-4x the seconds
     written = copy.copy(task.mj_model)
     for field in (
         "body_mass",
