@@ -64,9 +64,9 @@ def _freeze_what_earlier_modules_left():
     """Moves every object alive between test modules out of the cyclic garbage collector's reach (``gc.freeze``).
 
     A worker accumulates ~1.4M tracked objects over the suite (imports, compiled programs, module caches), and every
-    full collection walks all of them: measured in one pass of `make test`'s second pass, 68 s of the two workers'
-    time went to collections, 35 s with this (docs/benchmarks.md). What a test module leaves behind is still freed
-    by reference counting; only reference cycles alive at the freeze are kept to the end of the process."""
+    full collection walks all of them: in `make test`'s second pass the two workers spent 68 s in collections, 35 s
+    with this (one pass each, docs/benchmarks.md). What a test module drops is still freed by reference counting;
+    only frozen objects that later become unreachable cycles stay until the process ends."""
     gc.collect()
     gc.freeze()
     yield

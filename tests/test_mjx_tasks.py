@@ -202,8 +202,8 @@ def test_vmap_over_phi_equals_separate_calls(tasks):
     def run(model, action):
         return jax.lax.fori_loop(0, 5, lambda _, s: task.step(model, s, action), state0)
 
-    # The models are built inside the programs, as a run builds them: run eagerly, `batch` and `apply` dispatched
-    # one small op at a time for 14 of the test's 26 s.
+    # The models are built inside the programs, as a run builds them: eagerly, `batch` and `apply` dispatched one
+    # small op at a time took about 16 of the test's 32 s (alone, one core).
     @jax.jit
     def batched_run(phis, actions):
         models, axes = param.batch(task.base_model, phis)
