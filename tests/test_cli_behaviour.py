@@ -60,11 +60,10 @@ def test_init_and_the_ball_check_name_each_step_as_they_reach_it(smoke_run):
     """A long init says whether it is compiling or simulating: each step's line, in order, before the next."""
     _, _, err = smoke_run
     steps = [
-        "initialising: compiling the bucket's collection (at ",
-        "initialising: collecting the bucket (at ",
-        "initialising: compiling H0's estimate and the worlds' reset (at ",
-        "initialising: estimating H0 and the ball (at ",
+        "initialising: compiling the bucket's collection, H0's estimate and the worlds' reset (at ",
+        "initialising: collecting the bucket, estimating H0 and the ball (at ",
         "initialised in ",
+        "measuring the ball: compiling the held-out bucket's collection (at ",
         "measuring the ball: collecting the held-out bucket (at ",
         "measuring the ball: compiling the check (at ",
         "measuring the ball: measuring W (at ",

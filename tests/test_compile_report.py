@@ -91,5 +91,5 @@ def test_the_report_compiles_init_as_a_run_does_and_names_each_rows_options():
     assert document["programs"][0]["compiler_options"] == {**run_once_options(init.once_pairs), "xla_x": 1}
     assert document["programs"][1]["compiler_options"] == {"xla_x": 1}
     assert all(row["compile_s"] is None and row["ops"] > 0 for row in document["programs"])
-    with pytest.raises(ValueError, match="evalution: unknown; allowed: bucket, init, ppo_init, ppo, wr2l, evaluation"):
+    with pytest.raises(ValueError, match="evalution: unknown; allowed: init, bucket, ppo_init, ppo, wr2l, evaluation"):
         run_report("cartpole", compile=False, programs=("evalution",))

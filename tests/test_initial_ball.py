@@ -1,5 +1,5 @@
-"""H0, the ball and its measured probe set built in one loop equal the three built one after the other (each checked
-against its own truth in tests/test_wasserstein.py and tests/test_adversary.py)."""
+"""The bucket, H0, the ball and its measured probe set built in one loop equal the four built one after the other
+(each checked against its own truth in tests/test_wasserstein.py and tests/test_adversary.py)."""
 
 import jax
 import jax.numpy as jnp
@@ -8,7 +8,7 @@ import pytest
 
 from wr2l_jax import wasserstein as W
 from wr2l_jax.adversary import WassersteinBall, probe_set, semi_axis_ends
-from wr2l_jax.coords import Coords
+from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs import make
 from wr2l_jax.estimators import make_positive_definite
 from wr2l_jax.initial_ball import initial_ball
@@ -24,12 +24,26 @@ def _apart(task, params, coords, bucket, epsilon):
     return h0, probe_set(ball, epsilon, measured, MAX_HALVINGS), semi_axis_ends(ball, epsilon)
 
 
-def _case(name, param_set, num_envs, num_steps):
+def _case(name, param_set, num_envs, num_steps, state_scale="raw"):
+    """The task, its parameters and coordinates, the bucket ``collect_bucket`` collects at φ0 from key 0, and
+    ``ε -> initial_ball`` from the same key."""
     task = make(name)
     params = task.parameters(param_set)
     coords = Coords.from_parameterization(params)
-    collect = lambda k: W.collect_bucket(task, task.base_model, k, num_envs=num_envs, num_steps=num_steps)
-    return task, params, coords, jax.jit(collect)(jax.random.PRNGKey(0))
+    key = jax.random.PRNGKey(0)
+    nominal = model_at(params, coords, task.base_model, jnp.zeros(params.size))
+    collect = lambda k: W.collect_bucket(
+        task, nominal, k, num_envs=num_envs, num_steps=num_steps, state_scale=state_scale
+    )
+    sizes = dict(num_envs=num_envs, num_steps=num_steps, state_scale=state_scale, max_halvings=MAX_HALVINGS)
+    loop = jax.jit(lambda k, eps: initial_ball(task, params, coords, k, epsilon=eps, **sizes))
+    return task, params, coords, jax.jit(collect)(key), lambda eps: loop(key, eps)
+
+
+def _assert_same_bucket(found, bucket):
+    """The loop's bucket is ``collect_bucket``'s: the same states, actions and scale (float reordering)."""
+    for got, want in zip(jax.tree.leaves(found), jax.tree.leaves(bucket), strict=True):
+        np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-5, atol=1e-6)
 
 
 @pytest.fixture(scope="module")
@@ -39,10 +53,11 @@ def cartpole():
 
 @pytest.mark.parametrize("epsilon", [1e-4, 0.05])
 def test_the_one_loop_ball_is_h0_its_ball_and_probe_set_built_apart(cartpole, epsilon):
-    task, params, coords, bucket = cartpole
+    task, params, coords, bucket, loop = cartpole
     eps = jnp.float32(epsilon)
     h0, probes, ends = jax.jit(lambda b: _apart(task, params, coords, b, eps))(bucket)
-    found = jax.jit(lambda b: initial_ball(task, params, coords, b, eps, MAX_HALVINGS))(bucket)
+    found = loop(eps)
+    _assert_same_bucket(found.bucket, bucket)
     np.testing.assert_allclose(found.h0.matrix, h0.matrix, rtol=1e-5)
     np.testing.assert_allclose(found.h0.inverse, h0.inverse, rtol=1e-5)
     assert int(found.h0.num_floored) == int(h0.num_floored)
@@ -58,10 +73,11 @@ def test_the_one_loop_h0_is_one_sided_at_a_bound_on_mjx():
     derivative; the loop's first pass is unclipped, as :func:`~wr2l_jax.wasserstein.gauss_newton_hessian` is. Several
     of its H0's eigenvalues are floored to one value, so the semi-axes there are any basis of that eigenspace: the
     probe set is compared with :func:`probe_set` on the loop's own ball."""
-    task, params, coords, bucket = _case("inverted_pendulum", "all", 2, 4)
+    task, params, coords, bucket, loop = _case("inverted_pendulum", "all", 2, 4, state_scale="bucket_std")
     assert np.any(np.asarray(coords.reference) == np.asarray(coords.low))
     eps = jnp.float32(0.01)
-    found = jax.jit(lambda b: initial_ball(task, params, coords, b, eps, MAX_HALVINGS))(bucket)
+    found = loop(eps)
+    _assert_same_bucket(found.bucket, bucket)
     h0 = jax.jit(lambda b: make_positive_definite(W.gauss_newton_hessian(task, params, coords, b)))(bucket)
     np.testing.assert_allclose(found.h0.matrix, h0.matrix, rtol=1e-4, atol=1e-7 * float(jnp.abs(h0.matrix).max()))
     assert int(found.h0.num_floored) == int(h0.num_floored)

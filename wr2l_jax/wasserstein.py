@@ -61,38 +61,69 @@ def collect_bucket(
 ) -> Bucket:
     """Roll ``num_envs`` worlds for ``num_steps`` uniformly random actions under the reference ``model``.
 
-    Returns all ``B = num_envs · num_steps`` (state, action) pairs. A world that ends is reset in place, so every
-    recorded state is a live pre-step state and the bucket's size is fixed. ``state_scale``: ``"raw"`` (every
-    dimension 1: the paper's W), ``"bucket_std"`` (the standard deviation of each state-vector dimension over the
-    bucket, floored at ``min_scale`` times the largest one so a dimension that never moves is not blown up), or an
-    explicit ``[n]`` array.
+    Returns all ``B = num_envs · num_steps`` (state, action) pairs, step-major (pair ``t · num_envs + e``: world
+    ``e`` before step ``t``). A world that ends is reset in place, so every recorded state is a live pre-step state
+    and the bucket's size is fixed. ``state_scale``: ``"raw"`` (every dimension 1: the paper's W), ``"bucket_std"``
+    (the standard deviation of each state-vector dimension over the bucket, floored at ``min_scale`` times the
+    largest one so a dimension that never moves is not blown up), or an explicit ``[n]`` array.
+    :func:`~wr2l_jax.initial_ball.initial_ball` collects the same bucket from the same key inside its own loop.
     """
-    if isinstance(state_scale, str) and state_scale not in STATE_SCALES:
-        raise ValueError(f"state_scale = {state_scale!r}; allowed: {', '.join(STATE_SCALES)} or an [n] array")
-    reset_key, run_key = jax.random.split(key)
-    reset = jax.vmap(task.reset, in_axes=(None, 0))
+    check_state_scale(state_scale)
+    initial, step_keys = bucket_start(task, model, key, num_envs, num_steps)
     step = jax.vmap(task.step, in_axes=(None, 0, 0))
 
     def advance(states, step_key):
-        action_key, reset_key = jax.random.split(step_key)
-        actions = _uniform_actions(task, action_key, num_envs)
-        # The reset's metrics are kept so the carry has one structure (a step may add metric keys).
-        after = step(model, states, actions).replace(metrics=states.metrics)
-        fresh = reset(model, jax.random.split(reset_key, num_envs))
-        next_states = jax.tree.map(lambda f, a: jnp.where(_expand(after.done, a), f, a), fresh, after)
-        return next_states, (states, actions)
+        actions, reset_key = bucket_step_draws(task, step_key, num_envs)
+        return continued_worlds(task, model, states, step(model, states, actions), reset_key), (states, actions)
 
-    initial = reset(model, jax.random.split(reset_key, num_envs))
-    _, (states, actions) = jax.lax.scan(advance, initial, jax.random.split(run_key, num_steps))
+    _, (states, actions) = jax.lax.scan(advance, initial, step_keys)
     flatten = lambda leaf: leaf.reshape((num_envs * num_steps,) + leaf.shape[2:])
     states, actions = jax.tree.map(flatten, states), flatten(actions)
-    vectors = jax.vmap(task.state_vector)(states)
+    scale = scale_of_bucket(jax.vmap(task.state_vector)(states), state_scale, min_scale)
+    return Bucket(states=states, actions=actions, state_scale=scale)
+
+
+def check_state_scale(state_scale) -> None:
+    """Raise on a ``state_scale`` that names no rule of :data:`STATE_SCALES` (an array is taken as it is)."""
+    if isinstance(state_scale, str) and state_scale not in STATE_SCALES:
+        raise ValueError(f"state_scale = {state_scale!r}; allowed: {', '.join(STATE_SCALES)} or an [n] array")
+
+
+def bucket_start(task: Task, model: Any, key: jax.Array, num_envs: int, num_steps: int) -> tuple[EnvState, jax.Array]:
+    """A bucket collection's ``[num_envs]`` first worlds (reset under ``model``) and its ``[num_steps]`` step keys
+    (for :func:`bucket_step_draws`), from its ``key``."""
+    reset_key, run_key = jax.random.split(key)
+    return _reset_worlds(task, model, reset_key, num_envs), jax.random.split(run_key, num_steps)
+
+
+def bucket_step_draws(task: Task, step_key: jax.Array, num_envs: int) -> tuple[jax.Array, jax.Array]:
+    """``([num_envs, ...] uniform random actions, the key that resets the worlds that end)`` of one collection
+    step."""
+    action_key, reset_key = jax.random.split(step_key)
+    return _uniform_actions(task, action_key, num_envs), reset_key
+
+
+def continued_worlds(task: Task, model: Any, states: EnvState, after: EnvState, reset_key: jax.Array) -> EnvState:
+    """The ``[N]`` worlds ``states`` after their step ``after``, each that ended reset in place under ``model``."""
+    # The reset's metrics are kept so the carry has one structure (a step may add metric keys).
+    after = after.replace(metrics=states.metrics)
+    fresh = _reset_worlds(task, model, reset_key, after.done.shape[0])
+    return jax.tree.map(lambda f, a: jnp.where(_expand(after.done, a), f, a), fresh, after)
+
+
+def scale_of_bucket(vectors: jax.Array, state_scale, min_scale=1e-3) -> jax.Array:
+    """``[n]`` the scale of a bucket whose pairs' state vectors are ``vectors`` ``[B, n]``, by the rule
+    ``state_scale`` (:func:`collect_bucket`)."""
     if isinstance(state_scale, str) and state_scale == "raw":
-        state_scale = jnp.ones(vectors.shape[1:], vectors.dtype)
-    elif isinstance(state_scale, str):
+        return jnp.ones(vectors.shape[1:], vectors.dtype)
+    if isinstance(state_scale, str):
         spread = jnp.std(vectors, axis=0)
-        state_scale = jnp.maximum(spread, min_scale * jnp.max(spread))
-    return Bucket(states=states, actions=actions, state_scale=jnp.asarray(state_scale))
+        return jnp.maximum(spread, min_scale * jnp.max(spread))
+    return jnp.asarray(state_scale)
+
+
+def _reset_worlds(task: Task, model: Any, key: jax.Array, num: int) -> EnvState:
+    return jax.vmap(task.reset, in_axes=(None, 0))(model, jax.random.split(key, num))
 
 
 def empty_bucket(task: Task, model: Any, key: jax.Array) -> Bucket:
@@ -135,25 +166,40 @@ def tiled_pairs(bucket: Bucket, lanes: int) -> tuple[Any, jax.Array]:
     return jax.tree.map(tile, bucket.states), tile(bucket.actions)
 
 
+def lane_steps(task: Task, parameterization: Parameterization, coords: Coords, pairs: int):
+    """``(x [L, d], states [L·P], actions [L·P], clip) -> [L·P]``: the next states of ``P`` pairs per lane, each
+    pair of lane ``l`` (lane-major, :func:`tiled_pairs`) stepped under the model at ``x[l]`` (clipped where
+    ``clip``).
+
+    The ``L · P`` steps are one batch, each pair with its lane's model, rather than a batch of lanes of batches of
+    pairs: JAX traces and batches the step (and its JVP) once per ``vmap`` level, so one level halves a program's
+    trace. Each pair builds its lane's model itself; inside the one ``vmap`` the model's fields that do not depend
+    on ``x`` stay unbatched, where a batch of lane models repeated per pair would hold ``L · P`` copies."""
+
+    def one(x, state, action, clip):
+        return task.step(_model_at(task, parameterization, coords, x, clip), state, action)
+
+    def at(x, states, actions, clip):
+        return jax.vmap(one, in_axes=(0, 0, 0, None))(jnp.repeat(x, pairs, axis=0), states, actions, clip)
+
+    return at
+
+
+def lane_vectors(task: Task, states: EnvState, lanes: int) -> jax.Array:
+    """``[L, P, n]`` the state vectors of ``[L·P]`` lane-major states."""
+    flat = jax.vmap(task.state_vector)(states)
+    return flat.reshape((lanes, flat.shape[0] // lanes, *flat.shape[1:]))
+
+
 def lane_successors(task: Task, parameterization: Parameterization, coords: Coords, bucket: Bucket):
     """``(x [L, d], states [L·B], actions [L·B], clip) -> [L, B, n]``: the bucket's scaled successors under each of
     ``L`` normalised points (clipped where ``clip``), given the bucket's pairs tiled ``L`` times
-    (:func:`tiled_pairs`; arguments, so a ``jvp`` can take the states' tangents).
-
-    The ``L · B`` simulations are one batch, each pair with its lane's model, rather than a batch of lanes of
-    batches of pairs: JAX traces and batches the step (and its JVP) once per ``vmap`` level, so one level halves a
-    program's trace. Each pair builds its lane's model itself; inside the one ``vmap`` the model's fields that do
-    not depend on ``x`` stay unbatched, where a batch of lane models repeated per pair would hold ``L · B`` copies."""
-    pairs = bucket.actions.shape[0]
-
-    def one(x, state, action, clip):
-        return _scaled_successor(
-            task, _model_at(task, parameterization, coords, x, clip), state, action, bucket.state_scale
-        )
+    (:func:`tiled_pairs`; arguments, so a ``jvp`` can take the states' tangents), as one batch
+    (:func:`lane_steps`)."""
+    step = lane_steps(task, parameterization, coords, bucket.actions.shape[0])
 
     def at(x, states, actions, clip):
-        flat = jax.vmap(one, in_axes=(0, 0, 0, None))(jnp.repeat(x, pairs, axis=0), states, actions, clip)
-        return flat.reshape((x.shape[0], pairs, *flat.shape[1:]))
+        return lane_vectors(task, step(x, states, actions, clip), x.shape[0]) / bucket.state_scale
 
     return at
 

@@ -1,7 +1,7 @@
 """The compile report: how big each program of a training run is, and how long XLA takes to compile it cold.
 
-For one task and preset, every program a run compiles (``init`` as a run compiles it: the bucket's collection, then
-H0, the ball and its probe set from it; the PPO baseline's init and training chunk; the WR²L training chunk; one
+For one task and preset, every program a run compiles (``init``: the bucket, H0, the ball and its probe set, the PPO
+state; the ball check's held-out bucket; the PPO baseline's init and training chunk; the WR²L training chunk; one
 evaluation chunk) is lowered with ``jax.jit(...).lower`` and reported as:
 
 - ``ops``: StableHLO operations after inlining every call (XLA inlines each call site, so a function called
@@ -161,8 +161,8 @@ class Program(NamedTuple):
 
 
 def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list[Program]:
-    """Every program a run of ``env`` compiles: WR²L's ``init`` (two programs), the PPO baseline's and WR²L's
-    training chunks, and one evaluation chunk (Fig. 5's random systems). Arguments are shapes
+    """Every program a run of ``env`` compiles: WR²L's ``init`` and its ball check's bucket, the PPO baseline's and
+    WR²L's training chunks, and one evaluation chunk (Fig. 5's random systems). Arguments are shapes
     (``jax.ShapeDtypeStruct``), so nothing is simulated to build them."""
     from wr2l_jax.evaluation import Evaluator, deterministic_act, random_systems
     from wr2l_jax.evaluation.core import chunk_size_for
@@ -182,14 +182,8 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     phis = jax.ShapeDtypeStruct((chunk, systems.parameterization.size), jax.numpy.result_type(float))
     pairs = wr2l.bucket_pairs
     return [
-        Program("bucket", "init: the bucket", wr2l.collect_bucket, (wr2l.bucket_key(key),), once_pairs=pairs),
-        Program(
-            "init",
-            "init from the bucket (H0, ball, probe set, PPO state)",
-            wr2l.init_from_bucket,
-            (key, wr2l_state.bucket),  # init's own bucket: its shapes without a second trace
-            once_pairs=pairs,
-        ),
+        Program("init", "init (bucket, H0, ball, probe set, PPO state)", wr2l.init, (key,), once_pairs=pairs),
+        Program("bucket", "the ball check's held-out bucket", wr2l.collect_bucket, (key,), once_pairs=pairs),
         Program("ppo_init", "PPO init (its resets; no bucket)", ppo.init, (key,), once_pairs=ppo.bucket_pairs),
         Program("ppo", "PPO chunk", ppo.train_chunk, (ppo_state,)),
         Program("wr2l", "WR²L chunk", wr2l.train_chunk, (wr2l_state,)),
@@ -202,7 +196,7 @@ def training_programs(env: str, preset_name: str = "smoke", **overrides) -> list
     ]
 
 
-PROGRAMS = ("bucket", "init", "ppo_init", "ppo", "wr2l", "evaluation")  # the keys of training_programs' rows, in order
+PROGRAMS = ("init", "bucket", "ppo_init", "ppo", "wr2l", "evaluation")  # the keys of training_programs' rows, in order
 
 
 def run_report(

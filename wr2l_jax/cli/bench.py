@@ -125,8 +125,8 @@ def add_bench(sub) -> None:
     p.add_argument("--no-compile", action="store_true", help="with --compile: count the programs, do not compile")
     p.add_argument(
         "--programs",
-        default="bucket,init,ppo_init,ppo,wr2l,evaluation",  # compile_report.PROGRAMS, without importing jax here
-        help="with --compile: which programs, comma-separated (default: bucket,init,ppo_init,ppo,wr2l,evaluation)",
+        default="init,bucket,ppo_init,ppo,wr2l,evaluation",  # compile_report.PROGRAMS, without importing jax here
+        help="with --compile: which programs, comma-separated (default: init,bucket,ppo_init,ppo,wr2l,evaluation)",
     )
     p.add_argument(
         "--xla",

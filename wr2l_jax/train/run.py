@@ -39,7 +39,7 @@ from jax.sharding import Mesh
 
 from wr2l_jax import algorithm_table
 from wr2l_jax.ball_reach import ball_reach, reach_sentence
-from wr2l_jax.progress import Phase, deferred_interrupt, interruptible, phase, say
+from wr2l_jax.progress import deferred_interrupt, interruptible, phase, say
 from wr2l_jax.tasks import TASK_NAMES
 from wr2l_jax.train.ball_check import BallCheck, ball_check, held_out_key
 from wr2l_jax.train.budget import budget_summary, final_steps, outer_steps, reported_evaluation, simulated_steps
@@ -284,48 +284,32 @@ def _bucket_pairs(trainer: Trainer, runs: int) -> int:
     return runs * trainer.bucket_pairs
 
 
-class _Collect:
-    """The bucket's collection, ``vectorize(trainer.collect_bucket)(keys)``, compiled on its first call as a program
-    that runs once (:func:`_compiled_once`) and called again by the later ones (the same shapes): init's buckets
-    and the ball check's held-out ones are one compile."""
-
-    def __init__(self, trainer: Trainer, vectorize, runs: int):
-        self._fn, self._compiled = vectorize(trainer.collect_bucket), None
-        self._pairs = _bucket_pairs(trainer, runs)
-
-    def __call__(self, keys, now: Phase, what: str = "the bucket"):
-        """The buckets of ``keys``; the running phase ``now`` is told each step (compiling, collecting ``what``),
-        unless the buckets hold no pairs (an algorithm that measures no W)."""
-        doing = now.doing if self._pairs else (lambda step: None)
-        if self._compiled is None:
-            doing("compiling the bucket's collection")
-            self._compiled = _compiled_once(self._fn, self._pairs, keys)
-        doing(f"collecting {what}")
-        return interruptible(_ready, self._compiled, keys)
+def _init_steps(trainer: Trainer) -> tuple[str, str]:
+    """init's two steps, compiling and running it, as the heartbeat names them."""
+    if trainer.algorithm.uses_ball:
+        return (
+            "compiling the bucket's collection, H0's estimate and the worlds' reset",
+            "collecting the bucket, estimating H0 and the ball",
+        )
+    if trainer.algorithm.uses_bucket:
+        return "compiling the bucket's collection and the worlds' reset", "collecting the bucket"
+    return "compiling the worlds' reset", "resetting the worlds"
 
 
-# init_from_bucket's two steps as the heartbeat names them, by whether the algorithm estimates H0 and a ball.
-_INIT_STEPS = {
-    True: ("compiling H0's estimate and the worlds' reset", "estimating H0 and the ball"),
-    False: ("compiling the worlds' reset", "resetting the worlds"),
-}
-
-
-def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, collect: _Collect, progress: bool):
-    """The stacked initial TrainerState of the runs: bucket, H0 and the PPO worlds' resets."""
+def _initial_state(trainer: Trainer, configs: list[TrainConfig], vectorize, progress: bool):
+    """The stacked initial TrainerState of the runs (bucket, H0 and the PPO worlds' resets), one program."""
     config, n = configs[0], len(configs)
     keys = _stack([jax.random.PRNGKey(c.seed) for c in configs])
     epsilons = _stack([jnp.asarray(c.wr2l.epsilon, jnp.float32) for c in configs])
     ball = f" and estimating H0 ({config.wr2l.hessian})" if trainer.algorithm.uses_ball else ""
     bucket = f"collecting the bucket{ball}, " if trainer.algorithm.uses_bucket else ""
     what = f"{config.algo} {config.env}: {n} run(s); {bucket}resetting {config.ppo.static.num_envs} worlds"
-    compiling, running = _INIT_STEPS[trainer.algorithm.uses_ball]
+    compiling, running = _init_steps(trainer)
     with phase(what, progress, short=f"{config.algo} {config.env}: initialising") as now:
-        buckets = collect(vectorize(trainer.bucket_key)(keys), now)
         now.doing(compiling)
-        init = _compiled_once(vectorize(trainer.init_from_bucket), _bucket_pairs(trainer, n), keys, buckets, epsilons)
+        init = _compiled_once(vectorize(trainer.init), _bucket_pairs(trainer, n), keys, epsilons)
         now.doing(running)
-        return interruptible(_ready, init, keys, buckets, epsilons)
+        return interruptible(_ready, init, keys, epsilons)
 
 
 def _start(
@@ -333,7 +317,6 @@ def _start(
     runs: list[RunDir],
     configs: list[TrainConfig],
     vectorize,
-    collect: _Collect,
     resume: bool,
     progress: bool,
 ):
@@ -347,7 +330,7 @@ def _start(
             if resume:
                 _say(progress, f"resuming {run.path} at outer iteration 0 of {total} (no checkpoint yet)")
         t_init = time.perf_counter()
-        state = _initial_state(trainer, configs, vectorize, collect, progress)
+        state = _initial_state(trainer, configs, vectorize, progress)
         _say(progress, f"initialised in {time.perf_counter() - t_init:.1f} s")
         # Outer iteration 0 is checkpointed before the chunk's compile: a run cut during that compile (a device
         # call's deadline, Ctrl-C) resumes without running init's bucket and H0 again.
@@ -430,8 +413,7 @@ def _train(
         trainer = make_train(config, mesh)
     vectorize = (lambda f: f) if n == 1 else jax.vmap
     t_start = time.perf_counter()
-    collect = _Collect(trainer, vectorize, n)
-    state, rows = _start(trainer, runs, configs, vectorize, collect, resume, progress)
+    state, rows = _start(trainer, runs, configs, vectorize, resume, progress)
     _report_balls(trainer, _unstack(state, n), runs, progress)
     total = config.outer_iterations
     outer = lambda s: int(np.asarray(s.outer).reshape(-1)[0])  # noqa: E731
@@ -456,7 +438,7 @@ def _train(
                         hook(d)
             for d in done:
                 rows[d.index] += d.rows
-    checks = _ball_checks(trainer, configs, state, vectorize, collect, progress)
+    checks = _ball_checks(trainer, configs, state, vectorize, progress)
     wall = time.perf_counter() - t_start
     return [
         _finish(
@@ -469,18 +451,21 @@ def _train(
     ]
 
 
-def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize, collect: _Collect, progress: bool):
-    """Per run, its :class:`~wr2l_jax.train.ball_check.BallCheck` on the host (one compile and call for the runs
-    trained together, beside ``collect``'s, init's, for the held-out buckets); None per run for an algorithm
-    without a ball."""
+def _ball_checks(trainer: Trainer, configs: list[TrainConfig], state, vectorize, progress: bool):
+    """Per run, its :class:`~wr2l_jax.train.ball_check.BallCheck` on the host (the held-out buckets' collection and
+    the check: one compile and call each for the runs trained together); None per run for an algorithm without a
+    ball."""
     n = len(configs)
     if not trainer.algorithm.uses_ball:
         return [None] * n
     keys = _stack([held_out_key(trainer, c.seed) for c in configs])
+    pairs = _bucket_pairs(trainer, n)
     what = "measuring W at the worst case on a held-out bucket, and how far the measured ball reaches"
     with phase(what, progress, short="measuring the ball") as now:
-        held_out = collect(keys, now, "the held-out bucket")
-        pairs = _bucket_pairs(trainer, n)
+        now.doing("compiling the held-out bucket's collection")
+        collect = _compiled_once(vectorize(trainer.collect_bucket), pairs, keys)
+        now.doing("collecting the held-out bucket")
+        held_out = interruptible(_ready, collect, keys)
         now.doing("compiling the check")
         check = _compiled_once(vectorize(functools.partial(ball_check, trainer)), pairs, state, held_out)
         now.doing("measuring W")

@@ -179,15 +179,7 @@ class Trainer:
         """A fresh run: bucket, ball (H0 for algorithms that use it), learner state (``hyper`` overrides the
         config's traced learner hyper-parameters), ``epsilon`` overriding ``config.wr2l.epsilon``."""
         with use_mesh(self.mesh):
-            return self.init_from_bucket(key, self.collect_bucket(self.bucket_key(key)), epsilon, hyper)
-
-    def init_from_bucket(
-        self, key: jax.Array, bucket: Bucket, epsilon: jax.Array | float | None = None, hyper: PPOHyper | None = None
-    ) -> TrainerState:
-        """``init(key, ...)`` given its bucket, ``collect_bucket(bucket_key(key))``: a run compiles the bucket's
-        collection as a program of its own, which the ball check's held-out bucket reuses."""
-        with use_mesh(self.mesh):
-            return self.place(self._init(key, bucket, epsilon, hyper))
+            return self.place(self._init(key, epsilon, hyper))
 
     def initial_ball(self, key: jax.Array) -> tuple[WassersteinBall, Bucket, jax.Array]:
         """The ball, the bucket and ``[]`` the eigenvalues of H0 floored that ``init`` builds from its ball key
@@ -227,29 +219,40 @@ class Trainer:
 
     @property
     def ball_in_one_loop(self) -> bool:
-        """Whether ``init`` builds H0, the ball and its measured probe set in one loop
-        (:func:`~wr2l_jax.initial_ball.initial_ball`: one copy of the bucket's simulation) rather than one after the
-        other: for the exact H0 with the measured W, the defaults."""
+        """Whether ``init`` collects the bucket and builds H0, the ball and its measured probe set in one loop
+        (:func:`~wr2l_jax.initial_ball.initial_ball`: one copy of the step) rather than one after the other: for the
+        exact H0 with the measured W, the defaults."""
         cfg = self.config.wr2l
         uses = self.algorithm.uses_ball and self.algorithm.uses_probes
         return uses and cfg.hessian == "gauss_newton" and cfg.constraint == "measured"
 
-    def _init(self, key: jax.Array, bucket: Bucket, epsilon, hyper: PPOHyper | None) -> TrainerState:
+    def _init(self, key: jax.Array, epsilon, hyper: PPOHyper | None) -> TrainerState:
         k_ball, k_learner, k_run = self.init_keys(key)
+        k_bucket, k_hessian = self._ball_keys(k_ball)
         d = self.parameterization.size
-        eps = self.config.wr2l.epsilon if epsilon is None else epsilon
-        max_halvings = self.config.wr2l.max_halvings
+        cfg = self.config.wr2l
+        eps = jnp.asarray(cfg.epsilon if epsilon is None else epsilon, jnp.float32)
         if self.ball_in_one_loop:
             found = initial_ball(
-                self.task, self.parameterization, self.coords, bucket, jnp.asarray(eps, jnp.float32), max_halvings
+                self.task,
+                self.parameterization,
+                self.coords,
+                k_bucket,
+                num_envs=cfg.bucket_envs,
+                num_steps=cfg.bucket_steps,
+                state_scale=cfg.state_scale,
+                epsilon=eps,
+                max_halvings=cfg.max_halvings,
             )
-            ball, floored, probes = found.ball, found.h0.num_floored.astype(jnp.int32), found.probes
+            ball, bucket, probes = found.ball, found.bucket, found.probes
+            floored = found.h0.num_floored.astype(jnp.int32)
         else:
-            ball, floored = self._ball_of(bucket, self._ball_keys(k_ball)[1])
+            bucket = self.collect_bucket(k_bucket)
+            ball, floored = self._ball_of(bucket, k_hessian)
             probes = jnp.zeros((2 * d + 1, d))
             if self.algorithm.uses_probes:
-                measured = self.wasserstein(bucket) if self.config.wr2l.constraint == "measured" else None
-                probes = probe_set(ball, jnp.asarray(eps, jnp.float32), measured, max_halvings)
+                measured = self.wasserstein(bucket) if cfg.constraint == "measured" else None
+                probes = probe_set(ball, eps, measured, cfg.max_halvings)
         initial = self.learner.task.base_model if self.algorithm.per_episode_systems else self.nominal_model
         return TrainerState(
             learner=self.learner.init(k_learner, initial, hyper),
@@ -258,7 +261,7 @@ class Trainer:
             bucket=bucket,
             h0_floored=floored,
             probes=probes,
-            epsilon=jnp.asarray(eps, jnp.float32),
+            epsilon=eps,
             outer=jnp.zeros((), jnp.int32),
             key=k_run,
         )
