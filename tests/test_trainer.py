@@ -180,6 +180,19 @@ def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path, caps
         assert [json.loads(line)["outer"] for line in f] == list(range(1, 7))
 
 
+def test_inits_bucket_is_the_one_collect_bucket_draws_from_its_bucket_key():
+    """init collects its bucket in the passes of H0's loop (wr2l_jax.initial_ball), the ball check its held-out
+    bucket with ``collect_bucket``: one rule, so init's bucket is ``collect_bucket(bucket_key(key))``."""
+    trainer = make_train(CARTPOLE)
+    assert trainer.ball_in_one_loop
+    key = jax.random.PRNGKey(3)
+    state = jax.jit(trainer.init)(key)
+    bucket = jax.jit(trainer.collect_bucket)(trainer.bucket_key(key))
+    assert state.bucket.actions.shape[0] == trainer.bucket_pairs
+    for got, want in zip(jax.tree.leaves(state.bucket), jax.tree.leaves(bucket), strict=True):
+        np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-5, atol=1e-6)
+
+
 def test_hopper_preset_starts_at_the_papers_reference():
     config = preset("hopper", "smoke")
     assert dict(config.phi0) == {"torso.density": 1750.0}  # the paper's; the other parameters at the model's
