@@ -126,15 +126,13 @@ class Trainer:
         one, simulating nothing, for an algorithm that measures no W on it (``Algorithm.uses_bucket``)."""
         if not self.algorithm.uses_bucket:
             return empty_bucket(self.task, self.nominal_model, key)
+        return collect_bucket(self.task, self.nominal_model, key, **self._bucket_rule)
+
+    @property
+    def _bucket_rule(self) -> dict[str, Any]:
+        """The bucket's size and state scale rule: one for init's bucket and the ball check's held-out one."""
         cfg = self.config.wr2l
-        return collect_bucket(
-            self.task,
-            self.nominal_model,
-            key,
-            num_envs=cfg.bucket_envs,
-            num_steps=cfg.bucket_steps,
-            state_scale=cfg.state_scale,
-        )
+        return dict(num_envs=cfg.bucket_envs, num_steps=cfg.bucket_steps, state_scale=cfg.state_scale)
 
     def wasserstein(self, bucket: Bucket):
         """``W(x) -> []``: the measured W on ``bucket`` (the reference's and x's bucket simulation per call, one
@@ -238,9 +236,7 @@ class Trainer:
                 self.parameterization,
                 self.coords,
                 k_bucket,
-                num_envs=cfg.bucket_envs,
-                num_steps=cfg.bucket_steps,
-                state_scale=cfg.state_scale,
+                **self._bucket_rule,
                 epsilon=eps,
                 max_halvings=cfg.max_halvings,
             )
