@@ -11,7 +11,7 @@ from wr2l_jax.adversary import WassersteinBall, probe_set, semi_axis_ends
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.envs import make
 from wr2l_jax.estimators import make_positive_definite
-from wr2l_jax.initial_ball import initial_ball
+from wr2l_jax.initial_ball import BucketDraw, initial_ball
 
 MAX_HALVINGS = 10
 
@@ -26,7 +26,7 @@ def _apart(task, params, coords, bucket, epsilon):
 
 def _case(name, param_set, num_envs, num_steps, state_scale="raw"):
     """The task, its parameters and coordinates, the bucket ``collect_bucket`` collects at φ0 from key 0, and
-    ``ε -> initial_ball`` from the same key."""
+    ``(ε, source) -> initial_ball``, collecting from the same key (``source = "draw"``) or given that bucket."""
     task = make(name)
     params = task.parameters(param_set)
     coords = Coords.from_parameterization(params)
@@ -35,9 +35,17 @@ def _case(name, param_set, num_envs, num_steps, state_scale="raw"):
     collect = lambda k: W.collect_bucket(
         task, nominal, k, num_envs=num_envs, num_steps=num_steps, state_scale=state_scale
     )
-    sizes = dict(num_envs=num_envs, num_steps=num_steps, state_scale=state_scale, max_halvings=MAX_HALVINGS)
-    loop = jax.jit(lambda k, eps: initial_ball(task, params, coords, k, epsilon=eps, **sizes))
-    return task, params, coords, jax.jit(collect)(key), lambda eps: loop(key, eps)
+    bucket = jax.jit(collect)(key)
+    draw = BucketDraw(key, num_envs, num_steps, state_scale)
+    loop = lambda source, eps: initial_ball(task, params, coords, source, epsilon=eps, max_halvings=MAX_HALVINGS)
+    from_draw, given = jax.jit(lambda eps: loop(draw, eps)), jax.jit(lambda b, eps: loop(b, eps))
+    return (
+        task,
+        params,
+        coords,
+        bucket,
+        lambda eps, source="draw": from_draw(eps) if source == "draw" else given(bucket, eps),
+    )
 
 
 def _assert_same_bucket(found, bucket):
@@ -51,12 +59,13 @@ def cartpole():
     return _case("cartpole", "2d", 8, 8)
 
 
+@pytest.mark.parametrize("source", ["draw", "bucket"])
 @pytest.mark.parametrize("epsilon", [1e-4, 0.05])
-def test_the_one_loop_ball_is_h0_its_ball_and_probe_set_built_apart(cartpole, epsilon):
+def test_the_one_loop_ball_is_h0_its_ball_and_probe_set_built_apart(cartpole, epsilon, source):
     task, params, coords, bucket, loop = cartpole
     eps = jnp.float32(epsilon)
     h0, probes, ends = jax.jit(lambda b: _apart(task, params, coords, b, eps))(bucket)
-    found = loop(eps)
+    found = loop(eps, source)
     _assert_same_bucket(found.bucket, bucket)
     np.testing.assert_allclose(found.h0.matrix, h0.matrix, rtol=1e-5)
     np.testing.assert_allclose(found.h0.inverse, h0.inverse, rtol=1e-5)

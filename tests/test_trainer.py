@@ -180,11 +180,14 @@ def test_resume_after_kill_equals_uninterrupted_run(cartpole_run, tmp_path, caps
         assert [json.loads(line)["outer"] for line in f] == list(range(1, 7))
 
 
-def test_inits_bucket_is_the_one_collect_bucket_draws_from_its_bucket_key():
-    """init collects its bucket in the passes of H0's loop (wr2l_jax.initial_ball), the ball check its held-out
-    bucket with ``collect_bucket``: one rule, so init's bucket is ``collect_bucket(bucket_key(key))``."""
-    trainer = make_train(CARTPOLE)
-    assert trainer.ball_in_one_loop
+@pytest.mark.parametrize("envs, steps, in_loop", [(4, 4, True), (16, 16, False)])
+def test_inits_bucket_is_the_one_collect_bucket_draws_from_its_bucket_key(envs, steps, in_loop):
+    """init collects its bucket in the passes of H0's loop (wr2l_jax.initial_ball) where that pays, else by a
+    rollout of its own; the ball check its held-out bucket with ``collect_bucket``: one rule, so init's bucket is
+    ``collect_bucket(bucket_key(key))`` either way."""
+    wr2l = dataclasses.replace(CARTPOLE.wr2l, bucket_envs=envs, bucket_steps=steps)
+    trainer = make_train(dataclasses.replace(CARTPOLE, wr2l=wr2l))
+    assert trainer.ball_in_one_loop and trainer.bucket_in_loop == in_loop
     key = jax.random.PRNGKey(3)
     state = jax.jit(trainer.init)(key)
     bucket = jax.jit(trainer.collect_bucket)(trainer.bucket_key(key))

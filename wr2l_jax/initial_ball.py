@@ -1,22 +1,22 @@
-"""A run's bucket and ball in one loop: the (s, a) bucket at φ0, H0 (exact Gauss–Newton), the ball, and its probe
-set held to the measured W, with one copy of the MJX step in the program.
+"""A run's ball in one loop: H0 (exact Gauss–Newton), the ball, and its probe set held to the measured W, and where
+it pays the (s, a) bucket at φ0 too, with one copy of the MJX step in the program.
 
 The bucket is a sequential rollout of random actions, H0 needs the successors' derivatives in φ at φ0 (forward
 mode), the probe set needs W at bisection points of the semi-axes' rays; computed apart they are three simulations
 (the rollout's step, the derivative's and the primal's), each traced, batched and compiled on its own: on the CPU,
 compiling is most of a hopper run's init. Here every pass of one ``while_loop`` simulates the same ``[2d · B]``
-lanes of ``jax.jvp`` of the step: the first ``num_steps`` passes at φ0 with zero tangents step the bucket's
-``num_envs`` worlds in their first lanes (the other lanes' steps are discarded: compute, not samples), the next
-pass at φ0 with the unit tangents (H0's Jacobian, and the reference successors as its primal), each later pass at
-the rays' bisection points with zero tangents (W there). The result is
-:func:`~wr2l_jax.wasserstein.collect_bucket` (the same draws from the same key),
+lanes of ``jax.jvp`` of the step: given a :class:`BucketDraw`, the first ``num_steps`` passes at φ0 with zero
+tangents step the bucket's ``num_envs`` worlds in their first lanes (the other lanes' steps are discarded: compute,
+not samples, which :func:`collects_in_loop` weighs); then one pass at φ0 with the unit tangents (H0's Jacobian, and
+the reference successors as its primal), and each later pass at the rays' bisection points with zero tangents (W
+there). The result is :func:`~wr2l_jax.wasserstein.collect_bucket` (the same draws from the same key),
 :func:`~wr2l_jax.wasserstein.gauss_newton_hessian`, :func:`~wr2l_jax.estimators.make_positive_definite` and
 :func:`~wr2l_jax.adversary.probe_set` with the measured W, to float reordering (``tests/test_initial_ball.py``).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -57,21 +57,44 @@ class InitialBall(NamedTuple):
     bucket: Bucket
 
 
+CPU_COLLECTION_MAX_STEPS = 4096  # world-steps of the collection passes up to which they pay on the CPU, measured
+
+
+class BucketDraw(NamedTuple):
+    """A bucket for :func:`initial_ball` to collect in its first passes: :func:`~wr2l_jax.wasserstein.collect_bucket`'s
+    draw at φ0 from ``key``."""
+
+    key: jax.Array
+    num_envs: int
+    num_steps: int
+    state_scale: Any = "raw"
+
+
+def collects_in_loop(lanes: int, pairs: int, num_steps: int) -> bool:
+    """Whether collecting a bucket of ``pairs`` in ``num_steps`` steps inside the loop of ``lanes`` lanes saves time
+    over a rollout of its own: on an accelerator, where a pass of all lanes is one batched kernel, always; on the CPU,
+    where every collection pass steps all ``lanes · pairs`` worlds to advance ``pairs / num_steps`` of them, while
+    those passes' world-steps stay within :data:`CPU_COLLECTION_MAX_STEPS` (hopper ``high``, one core, level 0: at
+    1,408 and 2,816 the loop's collection ran 2.4 and 7.9 s longer than the rollout and saved its program's 10.6 s
+    compile; ``docs/benchmarks.md``)."""
+    return jax.default_backend() != "cpu" or num_steps * lanes * pairs <= CPU_COLLECTION_MAX_STEPS
+
+
 class _Simulated(NamedTuple):
     """One pass's simulation, and the collection step's draws (used while the bucket is collected)."""
 
     after: EnvState  # [2d · B] the next states
     vectors: jax.Array  # [2d, B, n] their state vectors, unscaled
     derivatives: jax.Array  # [2d, B, n] those's derivatives along the pass's tangents
-    actions: jax.Array  # [E, ...] the bucket's worlds' actions
-    reset_key: jax.Array  # resets the worlds that end
+    actions: jax.Array | None  # [E, ...] the bucket's worlds' actions (None: no collection)
+    reset_key: jax.Array | None  # resets the worlds that end
 
 
 class _Pass(NamedTuple):
     """The loop's carry."""
 
     index: jax.Array  # int32 passes done
-    worlds: EnvState  # [E] the bucket's worlds before its next step (while the bucket is collected)
+    worlds: EnvState | None  # [E] the bucket's worlds before their next step (None: no collection)
     bucket: Bucket  # [B] the pairs recorded so far; its scale once they all are
     reference: jax.Array  # [B, n] the scaled successors at φ0 (from the Jacobian's pass)
     h0: PositiveDefinite
@@ -82,25 +105,29 @@ def initial_ball(
     task: Task,
     parameterization: Parameterization,
     coords: Coords,
-    key: jax.Array,
+    source: Bucket | BucketDraw,
     *,
-    num_envs: int,
-    num_steps: int,
-    state_scale,
     epsilon,
     max_halvings: int,
 ) -> InitialBall:
-    """The bucket of ``num_envs · num_steps`` pairs at φ0 that ``collect_bucket(..., key, ...)`` collects (its
-    ``state_scale`` rule), H0 of W at φ0 on it, its ball and the ball's probe set at radius ``epsilon`` (each
-    semi-axis end bisected ``max_halvings`` times against the measured W), in one loop over ``[2d]`` lanes of one
-    simulation."""
-    check_state_scale(state_scale)
+    """H0 of W at φ0 on a bucket, its ball and the ball's probe set at radius ``epsilon`` (each semi-axis end
+    bisected ``max_halvings`` times against the measured W), in one loop over ``[2d]`` lanes of one simulation. The
+    bucket is ``source`` itself, or the one ``collect_bucket`` draws as the :class:`BucketDraw` ``source`` says,
+    collected in the loop's first passes."""
     d = coords.reference.shape[0]
     dtype = coords.reference.dtype
-    lanes, pairs = 2 * d, num_envs * num_steps
+    lanes = 2 * d
     unit_tangents = jnp.concatenate([jnp.eye(d, dtype=dtype), jnp.zeros((d, d), dtype)])  # [2d, d]
     nominal = model_at(parameterization, coords, task.base_model, jnp.zeros((d,), dtype))
-    first_worlds, step_keys = bucket_start(task, nominal, key, num_envs, num_steps)
+    if isinstance(source, Bucket):
+        num_envs, num_steps, state_scale = 0, 0, None
+        first_worlds, step_keys, bucket = None, None, source
+    else:
+        num_envs, num_steps, state_scale = source.num_envs, source.num_steps, source.state_scale
+        check_state_scale(state_scale)
+        first_worlds, step_keys = bucket_start(task, nominal, source.key, num_envs, num_steps)
+        bucket = _unfilled_bucket(task, first_worlds, step_keys[0], num_steps)
+    pairs = bucket.actions.shape[0]
     step = lane_steps(task, parameterization, coords, pairs)
 
     def simulate(points, states, actions, tangents, clip):
@@ -149,11 +176,15 @@ def initial_ball(
         points = jnp.where(at_phi0, jnp.zeros_like(along), along)
         tangents = jnp.where(jacobian, unit_tangents, jnp.zeros_like(unit_tangents))
         states, actions = tiled_pairs(carry.bucket, lanes)
-        now, reset_key = bucket_step_draws(task, step_keys[jnp.minimum(carry.index, num_steps - 1)], num_envs)
-        # While collecting, the bucket's worlds step in the first lanes.
-        head = lambda tiled, worlds: jnp.where(collecting, tiled.at[:num_envs].set(worlds), tiled)
-        states, actions = jax.tree.map(head, states, carry.worlds), head(actions, now)
+        now = reset_key = None
+        if num_steps:
+            now, reset_key = bucket_step_draws(task, step_keys[jnp.minimum(carry.index, num_steps - 1)], num_envs)
+            # While collecting, the bucket's worlds step in the first lanes.
+            head = lambda tiled, worlds: jnp.where(collecting, tiled.at[:num_envs].set(worlds), tiled)
+            states, actions = jax.tree.map(head, states, carry.worlds), head(actions, now)
         sim = _Simulated(*simulate(points, states, actions, tangents, jnp.logical_not(jacobian)), now, reset_key)
+        if not num_steps:
+            return jax.lax.cond(jacobian, from_jacobian, bisected, carry, sim)
         kind = jnp.where(collecting, 0, jnp.where(jacobian, 1, 2))
         return jax.lax.switch(kind, (recorded, from_jacobian, bisected), carry, sim)
 
@@ -164,8 +195,8 @@ def initial_ball(
     start = _Pass(
         index=jnp.zeros((), jnp.int32),
         worlds=first_worlds,
-        bucket=_unfilled_bucket(task, first_worlds, step_keys[0], num_steps),
-        reference=_successors_shaped(task, first_worlds, pairs),
+        bucket=bucket,
+        reference=_successors_shaped(task, bucket.states, pairs),
         h0=PositiveDefinite(jnp.eye(d, dtype=dtype), jnp.eye(d, dtype=dtype), jnp.zeros((), jnp.int32)),
         rays=jax.vmap(lambda _: ray_probe(zero, zero, 0))(jnp.arange(lanes)),
     )
@@ -196,9 +227,9 @@ def _advanced(ray: Probe, w: jax.Array, epsilon) -> Probe:
     return jax.tree.map(lambda new, old: jnp.where(probing(ray), new, old), probed(ray, w, epsilon), ray)
 
 
-def _successors_shaped(task: Task, worlds: EnvState, pairs: int) -> jax.Array:
+def _successors_shaped(task: Task, states: EnvState, pairs: int) -> jax.Array:
     """``[B, n]`` zeros shaped as the bucket's scaled successors, without simulating a step to learn the shape."""
-    row = jax.eval_shape(task.state_vector, jax.tree.map(lambda leaf: leaf[0], worlds))
+    row = jax.eval_shape(task.state_vector, jax.tree.map(lambda leaf: leaf[0], states))
     return jnp.zeros((pairs, *row.shape), row.dtype)
 
 

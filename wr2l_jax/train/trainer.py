@@ -44,7 +44,7 @@ from wr2l_jax.adversary import (
 from wr2l_jax.coords import Coords, model_at
 from wr2l_jax.episodes import episode_returns, return_objective
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite, smoothed_hessian
-from wr2l_jax.initial_ball import initial_ball
+from wr2l_jax.initial_ball import BucketDraw, collects_in_loop, initial_ball
 from wr2l_jax.learner import Learner
 from wr2l_jax.ppo.config import PPOHyper
 from wr2l_jax.ppo.train import make_ppo
@@ -224,6 +224,15 @@ class Trainer:
         uses = self.algorithm.uses_ball and self.algorithm.uses_probes
         return uses and cfg.hessian == "gauss_newton" and cfg.constraint == "measured"
 
+    @property
+    def bucket_in_loop(self) -> bool:
+        """Whether ``init`` collects its bucket in the first passes of H0's loop (with ``ball_in_one_loop``) rather
+        than as a rollout of its own before it: where :func:`~wr2l_jax.initial_ball.collects_in_loop` says that
+        saves time (on an accelerator always; on the CPU for small buckets)."""
+        cfg = self.config.wr2l
+        lanes = 2 * self.parameterization.size
+        return self.ball_in_one_loop and collects_in_loop(lanes, cfg.bucket_pairs, cfg.bucket_steps)
+
     def _init(self, key: jax.Array, epsilon, hyper: PPOHyper | None) -> TrainerState:
         k_ball, k_learner, k_run = self.init_keys(key)
         k_bucket, k_hessian = self._ball_keys(k_ball)
@@ -231,14 +240,9 @@ class Trainer:
         cfg = self.config.wr2l
         eps = jnp.asarray(cfg.epsilon if epsilon is None else epsilon, jnp.float32)
         if self.ball_in_one_loop:
+            source = BucketDraw(k_bucket, **self._bucket_rule) if self.bucket_in_loop else self.collect_bucket(k_bucket)
             found = initial_ball(
-                self.task,
-                self.parameterization,
-                self.coords,
-                k_bucket,
-                **self._bucket_rule,
-                epsilon=eps,
-                max_halvings=cfg.max_halvings,
+                self.task, self.parameterization, self.coords, source, epsilon=eps, max_halvings=cfg.max_halvings
             )
             ball, bucket, probes = found.ball, found.bucket, found.probes
             floored = found.h0.num_floored.astype(jnp.int32)
