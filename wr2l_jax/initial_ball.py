@@ -75,8 +75,8 @@ def collects_in_loop(lanes: int, pairs: int, num_steps: int) -> bool:
     over a rollout of its own: on an accelerator, where a pass of all lanes is one batched kernel, always; on the CPU,
     where every collection pass steps all ``lanes · pairs`` worlds to advance ``pairs / num_steps`` of them, while
     those passes' world-steps stay within :data:`CPU_COLLECTION_MAX_STEPS` (hopper ``high``, one core, level 0: at
-    1,408 and 2,816 the loop's collection ran 2.4 and 7.8 s longer than the rollout and saved its program's 10.6 s
-    compile; ``docs/benchmarks.md``)."""
+    1,408 and 2,816 the loop's collection ran 2.4 and 7.8 s longer than the rollout, and init compiled 3–5 and 10 s
+    shorter in all; ``docs/benchmarks.md``)."""
     return jax.default_backend() != "cpu" or num_steps * lanes * pairs <= CPU_COLLECTION_MAX_STEPS
 
 
