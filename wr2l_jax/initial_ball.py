@@ -30,6 +30,7 @@ from wr2l_jax.envs.params import Parameterization
 from wr2l_jax.estimators import PositiveDefinite, make_positive_definite
 from wr2l_jax.wasserstein import (
     Bucket,
+    bucket_scale,
     bucket_start,
     bucket_step_draws,
     check_state_scale,
@@ -38,7 +39,6 @@ from wr2l_jax.wasserstein import (
     lane_steps,
     lane_vectors,
     mean_squared_distance,
-    scale_of_bucket,
     tiled_pairs,
 )
 
@@ -95,7 +95,7 @@ class _Pass(NamedTuple):
 
     index: jax.Array  # int32 passes done
     worlds: EnvState | None  # [E] the bucket's worlds before their next step (None: no collection)
-    bucket: Bucket  # [B] the pairs recorded so far; its scale once they all are
+    bucket: Bucket  # [B] the pairs recorded so far; its scale from the Jacobian's pass on
     reference: jax.Array  # [B, n] the scaled successors at φ0 (from the Jacobian's pass)
     h0: PositiveDefinite
     rays: Probe  # leaves [2d]: one bisection per semi-axis end
@@ -118,13 +118,13 @@ def initial_ball(
     dtype = coords.reference.dtype
     lanes = 2 * d
     unit_tangents = jnp.concatenate([jnp.eye(d, dtype=dtype), jnp.zeros((d, d), dtype)])  # [2d, d]
-    nominal = model_at(parameterization, coords, task.base_model, jnp.zeros((d,), dtype))
     if isinstance(source, Bucket):
-        num_envs, num_steps, state_scale = 0, 0, None
+        num_envs, num_steps, state_scale, nominal = 0, 0, None, None
         first_worlds, step_keys, bucket = None, None, source
     else:
         num_envs, num_steps, state_scale = source.num_envs, source.num_steps, source.state_scale
         check_state_scale(state_scale)
+        nominal = model_at(parameterization, coords, task.base_model, jnp.zeros((d,), dtype))
         first_worlds, step_keys = bucket_start(task, nominal, source.key, num_envs, num_steps)
         bucket = _unfilled_bucket(task, first_worlds, step_keys[0], num_steps)
     pairs = bucket.actions.shape[0]
@@ -145,23 +145,24 @@ def initial_ball(
         t = carry.index
         at_t = lambda buffer, now: jax.lax.dynamic_update_slice_in_dim(buffer, now, t * num_envs, axis=0)
         states = jax.tree.map(at_t, carry.bucket.states, carry.worlds)
-        last = t == num_steps - 1
-        scale = jnp.where(last, _scale(task, states, state_scale), carry.bucket.state_scale)
         stepped = jax.tree.map(lambda leaf: leaf[:num_envs], sim.after)
         return carry._replace(
             index=t + 1,
             worlds=continued_worlds(task, nominal, carry.worlds, stepped, sim.reset_key),
-            bucket=Bucket(states=states, actions=at_t(carry.bucket.actions, sim.actions), state_scale=scale),
+            bucket=carry.bucket.replace(states=states, actions=at_t(carry.bucket.actions, sim.actions)),
         )
 
     def from_jacobian(carry: _Pass, sim: _Simulated) -> _Pass:
-        scale = carry.bucket.state_scale
+        bucket = carry.bucket
+        if num_steps:  # the collected pairs' scale, by the draw's rule, now that they are all recorded
+            bucket = bucket.replace(state_scale=bucket_scale(task, bucket.states, state_scale))
+        scale = bucket.state_scale
         # Unclipped at φ0: a parameter whose reference sits on its bound gets its one-sided derivative.
         h0 = make_positive_definite(gauss_newton_matrix(jnp.moveaxis(sim.derivatives[:d] / scale, 0, -1)))
         ball = WassersteinBall.from_coords(h0, coords)
         ends = semi_axis_ends(ball, epsilon)
         rays = jax.vmap(lambda end: ray_probe(ball.center, end - ball.center, max_halvings + 1))(ends)
-        return carry._replace(index=carry.index + 1, reference=sim.vectors[0] / scale, h0=h0, rays=rays)
+        return carry._replace(index=carry.index + 1, bucket=bucket, reference=sim.vectors[0] / scale, h0=h0, rays=rays)
 
     def bisected(carry: _Pass, sim: _Simulated) -> _Pass:
         values = sim.vectors / carry.bucket.state_scale
@@ -205,11 +206,6 @@ def initial_ball(
     ball = WassersteinBall.from_coords(done.h0, coords)
     probes = jnp.concatenate([ball.center[None], ends])
     return InitialBall(ball=ball, h0=done.h0, probes=probes, bucket=done.bucket)
-
-
-def _scale(task: Task, states: EnvState, state_scale) -> jax.Array:
-    """``[n]`` the scale of the bucket of ``states`` ``[B]`` by the rule ``state_scale``."""
-    return scale_of_bucket(jax.vmap(task.state_vector)(states), state_scale)
 
 
 def _unfilled_bucket(task: Task, worlds: EnvState, step_key: jax.Array, num_steps: int) -> Bucket:

@@ -79,8 +79,7 @@ def collect_bucket(
     _, (states, actions) = jax.lax.scan(advance, initial, step_keys)
     flatten = lambda leaf: leaf.reshape((num_envs * num_steps,) + leaf.shape[2:])
     states, actions = jax.tree.map(flatten, states), flatten(actions)
-    scale = scale_of_bucket(jax.vmap(task.state_vector)(states), state_scale, min_scale)
-    return Bucket(states=states, actions=actions, state_scale=scale)
+    return Bucket(states=states, actions=actions, state_scale=bucket_scale(task, states, state_scale, min_scale))
 
 
 def check_state_scale(state_scale) -> None:
@@ -111,9 +110,10 @@ def continued_worlds(task: Task, model: Any, states: EnvState, after: EnvState, 
     return jax.tree.map(lambda f, a: jnp.where(_expand(after.done, a), f, a), fresh, after)
 
 
-def scale_of_bucket(vectors: jax.Array, state_scale, min_scale=1e-3) -> jax.Array:
-    """``[n]`` the scale of a bucket whose pairs' state vectors are ``vectors`` ``[B, n]``, by the rule
-    ``state_scale`` (:func:`collect_bucket`)."""
+def bucket_scale(task: Task, states: EnvState, state_scale, min_scale=1e-3) -> jax.Array:
+    """``[n]`` the scale of a bucket of the ``[B]`` pre-step ``states``, by the rule ``state_scale``
+    (:func:`collect_bucket`)."""
+    vectors = jax.vmap(task.state_vector)(states)
     if isinstance(state_scale, str) and state_scale == "raw":
         return jnp.ones(vectors.shape[1:], vectors.dtype)
     if isinstance(state_scale, str):
