@@ -129,6 +129,7 @@ def initial_ball(
         bucket = _unfilled_bucket(task, first_worlds, step_keys[0], num_steps)
     pairs = bucket.actions.shape[0]
     step = lane_steps(task, parameterization, coords, pairs)
+    given_pairs = None if num_steps else tiled_pairs(bucket, lanes)  # a given bucket is tiled once, not per pass
 
     def simulate(points, states, actions, tangents, clip):
         """``[2d, d]`` points and tangents, ``[2d · B]`` pairs -> the next states, their state vectors and those's
@@ -176,7 +177,7 @@ def initial_ball(
         along = carry.rays.origin + jax.vmap(probe_fraction)(carry.rays)[:, None] * carry.rays.direction
         points = jnp.where(at_phi0, jnp.zeros_like(along), along)
         tangents = jnp.where(jacobian, unit_tangents, jnp.zeros_like(unit_tangents))
-        states, actions = tiled_pairs(carry.bucket, lanes)
+        states, actions = tiled_pairs(carry.bucket, lanes) if num_steps else given_pairs
         now = reset_key = None
         if num_steps:
             now, reset_key = bucket_step_draws(task, step_keys[jnp.minimum(carry.index, num_steps - 1)], num_envs)
