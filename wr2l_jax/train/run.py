@@ -274,9 +274,11 @@ def _ready(fn, *args):
 
 def _compiled_once(fn, bucket_pairs: int, *args):
     """``jax.jit(fn)`` compiled for ``args`` as a program that runs once and simulates ``bucket_pairs`` pairs
-    (``run_once_options``: on the CPU, XLA's LLVM level 0 for small buckets)."""
-    lowered = jax.jit(fn).lower(*args)
-    return interruptible(functools.partial(lowered.compile, compiler_options=run_once_options(bucket_pairs)))
+    (``run_once_options``: on the CPU, XLA's LLVM level 0 for small buckets), traced and compiled in
+    :func:`interruptible`'s worker: a Ctrl-C that lands in the main thread while it traces can fall into JAX's
+    garbage-collector callback, where Python drops it, and the run would go on."""
+    options = run_once_options(bucket_pairs)
+    return interruptible(lambda: jax.jit(fn).lower(*args).compile(compiler_options=options))
 
 
 def _bucket_pairs(trainer: Trainer, runs: int) -> int:
@@ -357,7 +359,7 @@ def _compile_chunk(trainer: Trainer, state, vectorize, progress: bool):
     start = time.perf_counter()
     what = f"compiling the training chunk ({trainer.config.chunk} outer iteration(s) per call)"
     with phase(what, progress, short="compiling the training chunk"):
-        chunk_fn = interruptible(jax.jit(vectorize(trainer.train_chunk)).lower(state).compile)
+        chunk_fn = interruptible(lambda: jax.jit(vectorize(trainer.train_chunk)).lower(state).compile())
     compile_s = time.perf_counter() - start
     _say(progress, f"compiled in {compile_s:.1f} s")
     return chunk_fn, compile_s
